@@ -1,0 +1,79 @@
+cmake_minimum_required(VERSION 3.18)
+project(utopia VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(UTOPIA_BUILD_TESTS "Build the Catch2 test suite" ON)
+option(UTOPIA_USE_PCH "Precompile <torch/torch.h> for the LibTorch-heavy targets" ON)
+
+include(cmake/Ccache.cmake)
+include(cmake/Dependencies.cmake)
+include(cmake/Warnings.cmake)
+
+# Layers, bottom up: core (no LibTorch) <- envs (no LibTorch) <- modules <- lib (data, algos, runner) <- cli.
+add_library(utopia_core STATIC
+  utopia/core/config.cpp
+  utopia/core/experiment_file.cpp
+  utopia/core/checkpoint_file.cpp
+  utopia/core/metrics.cpp
+  utopia/core/progress.cpp
+  utopia/core/log.cpp)
+target_include_directories(utopia_core PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(utopia_core PUBLIC nlohmann_json::nlohmann_json fmt::fmt PRIVATE ZLIB::ZLIB)
+utopia_warnings(utopia_core)
+
+add_library(utopia_envs STATIC
+  envs/env.cpp
+  envs/registry.cpp
+  envs/vector_env.cpp
+  envs/mmdp/mmdp.cpp
+  envs/tiger_trap/tiger_trap.cpp
+  envs/wrappers/wrapper.cpp
+  envs/wrappers/distractors.cpp
+  envs/wrappers/controlled_distractors.cpp
+  envs/wrappers/obs_noise.cpp)
+target_link_libraries(utopia_envs PUBLIC utopia_core Eigen3::Eigen)
+utopia_warnings(utopia_envs)
+
+add_library(utopia_modules STATIC
+  modules/recurrent_agent.cpp
+  modules/qmix_mixer.cpp)
+target_link_libraries(utopia_modules PUBLIC utopia_core ${TORCH_LIBRARIES})
+utopia_warnings(utopia_modules)
+if(UTOPIA_USE_PCH)
+  target_precompile_headers(utopia_modules PRIVATE cmake/torch_pch.h)
+endif()
+
+add_library(utopia_lib STATIC
+  utopia/data/episode_buffer.cpp
+  utopia/algos/registry.cpp
+  utopia/algos/value_based/qmix_options.cpp
+  utopia/algos/value_based/td_lambda.cpp
+  utopia/algos/value_based/qmix.cpp
+  utopia/runner/experiment.cpp
+  utopia/runner/episode_runner.cpp
+  utopia/runner/checkpoint.cpp
+  utopia/runner/trainer.cpp
+  utopia/runner/evaluate.cpp
+  utopia/runner/run_dir.cpp)
+target_link_libraries(utopia_lib PUBLIC utopia_envs utopia_modules)
+utopia_warnings(utopia_lib)
+if(UTOPIA_USE_PCH)
+  target_precompile_headers(utopia_lib REUSE_FROM utopia_modules)
+endif()
+
+add_executable(utopia utopia/cli/main.cpp)
+target_link_libraries(utopia PRIVATE utopia_lib CLI11::CLI11)
+target_compile_definitions(utopia PRIVATE UTOPIA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+utopia_warnings(utopia)
+
+if(UTOPIA_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,3 @@
+// Precompiled header shared by the LibTorch-heavy targets.
+#pragma once
+#include <torch/torch.h>

@@ -1,0 +1,58 @@
+// The interface every environment implements (SMAC/PyMARL style, no LibTorch).
+//
+// An env writes its observations, state and available actions into buffers it is
+// handed, so a vectorised runner can lay many copies side by side without copies.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace utopia::envs {
+
+struct EnvSpec {
+  std::string name;
+  int n_agents = 0;
+  int obs_dim = 0;    // per agent
+  int state_dim = 0;  // global
+  int n_actions = 0;  // per agent, same for all agents
+  int episode_limit = 0;
+  std::vector<std::string> obs_features;    // obs_dim names
+  std::vector<std::string> state_features;  // state_dim names
+  std::vector<int> noise_obs_features;      // obs indices added by noise wrappers
+  bool reports_win = false;       // episodes end in a win or not (tiger_trap, SMAC)
+  bool reports_end_step = false;  // the step an episode ends at is the task's metric (mmdp)
+};
+
+struct StepResult {
+  float reward = 0.0f;     // team reward
+  bool terminated = false;  // the episode ended inside the task
+  bool truncated = false;   // the episode limit was reached
+  bool won = false;
+};
+
+class Env {
+ public:
+  virtual ~Env() = default;
+  virtual const EnvSpec& spec() const = 0;
+  // Starts an episode; everything random in it derives from `seed`.
+  virtual void reset(uint64_t seed) = 0;
+  // `actions` holds n_agents indices. Throws InvalidActionError for an action out of
+  // range or unavailable, naming the agent and its available set.
+  virtual StepResult step(const int64_t* actions) = 0;
+  virtual void write_obs(float* out) const = 0;              // n_agents x obs_dim
+  virtual void write_state(float* out) const = 0;            // state_dim
+  virtual void write_avail_actions(uint8_t* out) const = 0;  // n_agents x n_actions, 0/1
+  // Steps taken in the current episode.
+  virtual int episode_step() const = 0;
+};
+
+// Builds one fresh copy of a configured env.
+using EnvMaker = std::function<std::unique_ptr<Env>()>;
+
+// Throws InvalidActionError unless every action is in range and available.
+void check_actions(const Env& env, const int64_t* actions);
+
+}  // namespace utopia::envs

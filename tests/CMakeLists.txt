@@ -1,0 +1,29 @@
+include(Catch)
+
+add_library(utopia_catch_main OBJECT catch_main.cpp)
+target_link_libraries(utopia_catch_main PUBLIC Catch2::Catch2)
+
+# Tests of the LibTorch-free layers.
+add_executable(test_core test_config.cpp test_checkpoint_file.cpp test_metrics.cpp)
+target_link_libraries(test_core PRIVATE utopia_core utopia_catch_main)
+utopia_warnings(test_core)
+catch_discover_tests(test_core)
+
+add_executable(test_envs test_env_conformance.cpp test_mmdp.cpp test_tiger_trap.cpp test_wrappers.cpp)
+target_link_libraries(test_envs PRIVATE utopia_envs utopia_catch_main)
+utopia_warnings(test_envs)
+catch_discover_tests(test_envs)
+
+# Tests of modules, algorithms and the runner.
+add_executable(test_lib test_qmix_modules.cpp test_td_lambda.cpp test_experiment_config.cpp
+                        test_resume.cpp test_shipped_experiments.cpp)
+target_link_libraries(test_lib PRIVATE utopia_lib utopia_catch_main)
+target_compile_definitions(test_lib PRIVATE UTOPIA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+utopia_warnings(test_lib)
+if(UTOPIA_USE_PCH)
+  target_precompile_headers(test_lib REUSE_FROM utopia_modules)
+endif()
+catch_discover_tests(test_lib PROPERTIES TIMEOUT 600)
+
+# The command line: exit codes and messages.
+include(${CMAKE_CURRENT_SOURCE_DIR}/cli_tests.cmake)

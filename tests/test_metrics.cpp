@@ -1,0 +1,48 @@
+// Metrics files: fixed columns, nulls for missing values, truncation on resume.
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+#include <catch2/catch.hpp>
+
+#include "utopia/core/metrics.h"
+
+using namespace utopia;
+namespace fs = std::filesystem;
+
+TEST_CASE("metrics rows go to JSONL and CSV; a resumed writer drops later rows", "[core][metrics]") {
+  fs::path dir = fs::temp_directory_path() / "utopia_test_metrics";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  {
+    MetricsWriter w(dir.string(), {"env_steps", "losses/td_error"});
+    w.write({{"env_steps", 10}, {"losses/td_error", 0.5}});
+    w.write({{"env_steps", 20}});
+    w.write({{"env_steps", 30}, {"losses/td_error", std::nan("")}});
+  }
+  auto rows = read_metrics_jsonl((dir / "metrics.jsonl").string());
+  REQUIRE(rows.size() == 3);
+  REQUIRE(rows[0].at("losses/td_error") == 0.5);
+  REQUIRE(std::isnan(rows[1].at("losses/td_error")));
+  {
+    std::ifstream csv(dir / "metrics.csv");
+    std::string header, first;
+    std::getline(csv, header);
+    std::getline(csv, first);
+    REQUIRE(header == "env_steps,losses/td_error");
+    REQUIRE(first == "10,0.5");
+  }
+  {
+    MetricsWriter resumed(dir.string(), {"env_steps", "losses/td_error"}, /*keep_rows=*/1);
+    REQUIRE(resumed.rows_written() == 1);
+    resumed.write({{"env_steps", 40}});
+  }
+  rows = read_metrics_jsonl((dir / "metrics.jsonl").string());
+  REQUIRE(rows.size() == 2);
+  REQUIRE(rows[1].at("env_steps") == 40);
+  std::ifstream csv(dir / "metrics.csv");
+  int lines = 0;
+  for (std::string line; std::getline(csv, line);) ++lines;
+  REQUIRE(lines == 3);
+  fs::remove_all(dir);
+}

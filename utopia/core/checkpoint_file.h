@@ -1,0 +1,29 @@
+// The on-disk frame of a checkpoint: magic, payload size, CRC-32, payload.
+// Writes are atomic (temporary file, fsync, rename, fsync of the directory), so a
+// crash leaves either the old set of checkpoints or the new one, never half a file.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace utopia {
+
+void write_checkpoint_file(const std::string& path, const std::string& payload);
+
+// Returns the payload; throws CheckpointError naming the file if it is missing,
+// truncated, has a wrong magic or fails its checksum.
+std::string read_checkpoint_file(const std::string& path);
+
+struct CheckpointEntry {
+  int64_t env_steps = 0;
+  std::string path;
+};
+
+// Checkpoints named ckpt-<env_steps>.utck in `dir`, oldest first.
+std::vector<CheckpointEntry> list_checkpoints(const std::string& dir);
+std::string checkpoint_path(const std::string& dir, int64_t env_steps);
+// Deletes all but the newest `keep` checkpoints.
+void prune_checkpoints(const std::string& dir, int keep);
+
+}  // namespace utopia

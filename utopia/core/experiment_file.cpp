@@ -1,0 +1,113 @@
+#include "utopia/core/experiment_file.h"
+
+#include <filesystem>
+#include <fstream>
+
+#include <fmt/format.h>
+
+#include "utopia/core/errors.h"
+
+namespace utopia {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+json read_json(const fs::path& path) {
+  std::ifstream in(path);
+  if (!in) throw ConfigError(fmt::format("cannot open experiment file \"{}\".", path.string()));
+  try {
+    return json::parse(in);
+  } catch (const json::parse_error& e) {
+    throw ConfigError(fmt::format("experiment file \"{}\" is not valid JSON: {}", path.string(),
+                                  e.what()));
+  }
+}
+
+json load_recursive(const fs::path& path, std::vector<fs::path>& chain) {
+  fs::path canonical = fs::weakly_canonical(path);
+  for (const auto& p : chain)
+    if (p == canonical)
+      throw ConfigError(fmt::format("experiment file \"{}\" extends itself through a cycle.",
+                                    path.string()));
+  chain.push_back(canonical);
+  json config = read_json(path);
+  if (!config.is_object())
+    throw ConfigError(fmt::format("experiment file \"{}\" must hold a JSON object at the top level.",
+                                  path.string()));
+  if (auto it = config.find("extends"); it != config.end()) {
+    if (!it->is_string())
+      throw ConfigError(fmt::format("config key \"extends\" in \"{}\" must be a file path string.",
+                                    path.string()));
+    fs::path parent_path = path.parent_path() / it->get<std::string>();
+    if (!fs::exists(parent_path))
+      throw ConfigError(fmt::format("config key \"extends\" in \"{}\" names \"{}\", which does not exist.",
+                                    path.string(), parent_path.string()));
+    config.erase(it);
+    json parent = load_recursive(parent_path, chain);
+    merge_into(parent, config);
+    config = std::move(parent);
+  }
+  chain.pop_back();
+  return config;
+}
+
+}  // namespace
+
+void merge_into(json& base, const json& overrides) {
+  for (auto it = overrides.begin(); it != overrides.end(); ++it) {
+    auto target = base.find(it.key());
+    if (target != base.end() && target->is_object() && it->is_object())
+      merge_into(*target, *it);
+    else
+      base[it.key()] = *it;
+  }
+}
+
+json load_experiment_file(const std::string& path) {
+  std::vector<fs::path> chain;
+  return load_recursive(path, chain);
+}
+
+void apply_override(json& config, const std::string& assignment) {
+  auto eq = assignment.find('=');
+  if (eq == std::string::npos || eq == 0)
+    throw ConfigError(fmt::format("override \"{}\" is not of the form PATH=VALUE (e.g. algo.lr=3e-4).",
+                                  assignment));
+  std::string path = assignment.substr(0, eq);
+  std::string text = assignment.substr(eq + 1);
+  json value = json::parse(text, nullptr, /*allow_exceptions=*/false);
+  if (value.is_discarded()) value = text;
+
+  json* node = &config;
+  size_t start = 0;
+  while (true) {
+    size_t dot = path.find('.', start);
+    std::string part = path.substr(start, dot == std::string::npos ? std::string::npos : dot - start);
+    if (part.empty())
+      throw ConfigError(fmt::format("override \"{}\" has an empty path component.", assignment));
+    bool last = dot == std::string::npos;
+    if (node->is_array()) {
+      size_t index = 0;
+      try {
+        index = std::stoul(part);
+      } catch (const std::exception&) {
+        throw ConfigError(fmt::format("override \"{}\": \"{}\" indexes an array and must be a number.",
+                                      assignment, part));
+      }
+      if (index >= node->size())
+        throw ConfigError(fmt::format("override \"{}\": index {} is past the end of an array of {}.",
+                                      assignment, index, node->size()));
+      node = &(*node)[index];
+    } else {
+      if (!node->is_object()) *node = json::object();
+      node = &(*node)[part];
+    }
+    if (last) break;
+    start = dot + 1;
+  }
+  *node = value;
+}
+
+}  // namespace utopia

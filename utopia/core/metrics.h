@@ -1,0 +1,37 @@
+// Metrics sinks: one row per log point, written to metrics.jsonl and metrics.csv with
+// a fixed set of columns (CleanRL-style names). A value that is absent or NaN is
+// written as null (JSONL) or an empty cell (CSV).
+#pragma once
+
+#include <cstdint>
+#include <fstream>
+#include <map>
+#include <string>
+#include <vector>
+
+namespace utopia {
+
+using MetricRow = std::map<std::string, double>;
+
+class MetricsWriter {
+ public:
+  // Opens (creating or appending to) dir/metrics.jsonl and dir/metrics.csv. When
+  // `keep_rows` >= 0, existing files are first cut to their first `keep_rows` rows:
+  // a resumed run drops what was logged after its checkpoint.
+  MetricsWriter(const std::string& dir, std::vector<std::string> columns, int64_t keep_rows = 0);
+
+  void write(const MetricRow& row);
+  int64_t rows_written() const { return rows_; }
+  const std::vector<std::string>& columns() const { return columns_; }
+
+ private:
+  std::vector<std::string> columns_;
+  std::ofstream jsonl_;
+  std::ofstream csv_;
+  int64_t rows_ = 0;
+};
+
+// Reads metrics.jsonl back (for tests, summaries and bench tables).
+std::vector<MetricRow> read_metrics_jsonl(const std::string& path);
+
+}  // namespace utopia
