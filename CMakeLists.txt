@@ -53,6 +53,7 @@ endif()
 add_library(utopia_lib STATIC
   utopia/data/episode_buffer.cpp
   utopia/algos/registry.cpp
+  utopia/algos/serialize.cpp
   utopia/algos/value_based/qmix_options.cpp
   utopia/algos/value_based/td_lambda.cpp
   utopia/algos/value_based/qmix.cpp
@@ -61,7 +62,8 @@ add_library(utopia_lib STATIC
   utopia/runner/checkpoint.cpp
   utopia/runner/trainer.cpp
   utopia/runner/evaluate.cpp
-  utopia/runner/run_dir.cpp)
+  utopia/runner/run_dir.cpp
+  utopia/runner/stop_signal.cpp)
 target_link_libraries(utopia_lib PUBLIC utopia_envs utopia_modules)
 utopia_warnings(utopia_lib)
 if(UTOPIA_USE_PCH)

@@ -1,0 +1,27 @@
+#include "utopia/algos/registry.h"
+
+#include "utopia/algos/value_based/qmix.h"
+#include "utopia/core/config.h"
+
+namespace utopia::algos {
+
+const std::vector<envs::CatalogEntry>& algorithm_catalog() {
+  static const std::vector<envs::CatalogEntry> catalog = {
+      {"qmix", "QMIX: recurrent agents, monotonic hypernetwork mixer on the state", {}},
+      {"vdn", "VDN: recurrent agents, team value = sum of agent values", {}},
+      {"iql", "IQL: independent recurrent Q-learners on the team reward", {}},
+  };
+  return catalog;
+}
+
+AlgorithmMaker parse_algo_config(ConfigReader& algo_config) {
+  std::vector<std::string> names;
+  for (const auto& entry : algorithm_catalog()) names.push_back(entry.name);
+  std::string name = algo_config.required_choice("name", names);
+  QmixOptions options = parse_qmix_options(algo_config, name);
+  return [options](const envs::EnvSpec& spec, uint64_t seed) -> std::unique_ptr<Algorithm> {
+    return std::make_unique<Qmix>(spec, options, seed);
+  };
+}
+
+}  // namespace utopia::algos

@@ -1,0 +1,209 @@
+// The `utopia` command. Exit codes: 0 success, 2 bad input (config, arguments,
+// checkpoint), 1 internal failure, 130 stopped by a signal (resumable).
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <optional>
+
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+#include <torch/torch.h>
+
+#include "envs/registry.h"
+#include "utopia/algos/registry.h"
+#include "utopia/core/errors.h"
+#include "utopia/core/progress.h"
+#include "utopia/core/rng.h"
+#include "utopia/runner/checkpoint.h"
+#include "utopia/runner/evaluate.h"
+#include "utopia/runner/experiment.h"
+#include "utopia/runner/run_dir.h"
+#include "utopia/runner/stop_signal.h"
+#include "utopia/runner/trainer.h"
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using namespace utopia;
+
+namespace {
+
+constexpr int kExitInterrupted = 130;
+
+std::string number_or_na(const json& v, const char* format = "{:.2f}") {
+  return v.is_null() ? "n/a" : fmt::format(fmt::runtime(format), v.get<double>());
+}
+
+void print_results(const json& s, const std::string& run_dir) {
+  std::printf("\nresults: %s (%s on %s, seed %s)\n", s["name"].get<std::string>().c_str(),
+              s["algo"].get<std::string>().c_str(), s["env"].get<std::string>().c_str(),
+              s["seed"].dump().c_str());
+  auto line = [](const char* key, const std::string& value) {
+    std::printf("  %-22s %s\n", key, value.c_str());
+  };
+  line("env steps", s["env_steps"].dump());
+  line("episodes", s["episodes"].dump());
+  line("wall time", format_duration(s["wall_seconds"].get<double>()));
+  line("SPS", number_or_na(s["sps"], "{:.0f}"));
+  line("eval return", number_or_na(s["eval_return_mean"]) + " ± " + number_or_na(s["eval_return_std"]) +
+                          fmt::format(" ({} greedy episodes)", s["eval_episodes"].dump()));
+  line("eval win rate", number_or_na(s["eval_win_rate"]));
+  line("eval end step", number_or_na(s["eval_end_step_mean"]));
+  line("best eval return", number_or_na(s["best_eval_return"]) + " (first at " +
+                               s["best_eval_first_env_steps"].dump() + " env steps)");
+  line("run directory", run_dir);
+}
+
+int finish_training(const runner::TrainResult& result, const std::string& run_dir) {
+  print_results(result.summary, run_dir);
+  if (!result.finished) {
+    std::fprintf(stderr, "stopped before the budget; the checkpoint is saved. Resume with: utopia resume %s\n",
+                 run_dir.c_str());
+    return kExitInterrupted;
+  }
+  return 0;
+}
+
+int cmd_run(const std::string& file, const std::vector<std::string>& sets,
+            std::optional<uint64_t> seed, const std::optional<std::string>& out, bool quiet) {
+  runner::Experiment x = runner::load_experiment(file, sets, seed);
+  std::string run_dir = runner::make_run_dir(x.name, x.train.seed, out);
+  runner::TrainerOptions options;
+  options.quiet = quiet;
+  return finish_training(runner::train(x, run_dir, options), run_dir);
+}
+
+runner::Experiment experiment_of_run(const std::string& run_dir) {
+  fs::path config_path = fs::path(run_dir) / "config.json";
+  if (!fs::exists(config_path))
+    throw UserError(fmt::format("\"{}\" is not a run directory: it has no config.json.", run_dir));
+  json config = runner::read_json_file(config_path.string());
+  return runner::parse_experiment(config, config.value("name", "run"));
+}
+
+int cmd_resume(const std::string& run_dir, std::optional<int64_t> env_steps, bool quiet) {
+  if (env_steps) {
+    fs::path config_path = fs::path(run_dir) / "config.json";
+    json config = runner::read_json_file(config_path.string());
+    config["train"]["env_steps"] = *env_steps;
+    runner::parse_experiment(config, "run");  // validate before writing
+    runner::write_json_file(config_path.string(), config);
+  }
+  runner::Experiment x = experiment_of_run(run_dir);
+  runner::TrainerOptions options;
+  options.resume = true;
+  options.quiet = quiet;
+  return finish_training(runner::train(x, run_dir, options), run_dir);
+}
+
+int cmd_eval(const std::string& run_dir, std::optional<int> episodes, const std::string& which) {
+  runner::Experiment x = experiment_of_run(run_dir);
+  std::string path = runner::resolve_checkpoint(run_dir, which);
+  torch::set_num_threads(x.train.threads);
+  auto spec = x.make_env()->spec();
+  auto algorithm = x.make_algorithm(spec, derive_seed(x.train.seed, stream_id("algorithm")));
+  runner::load_algorithm(path, *algorithm);
+  int n = episodes.value_or(x.eval.episodes);
+  runner::EvalResult r = runner::evaluate(*algorithm, x.make_env, n, runner::eval_seed(x.train.seed));
+  std::printf("greedy evaluation of %s (%s on %s), checkpoint %s\n", x.name.c_str(),
+              x.algo_name.c_str(), x.env_name.c_str(), path.c_str());
+  std::printf("  %-16s %d\n", "episodes", r.episodes);
+  std::printf("  %-16s %.3f ± %.3f\n", "return", r.return_mean, r.return_std);
+  std::printf("  %-16s %s\n", "win rate", r.win_rate ? fmt::format("{:.3f}", *r.win_rate).c_str() : "n/a");
+  std::printf("  %-16s %s\n", "end step",
+              r.end_step_mean ? fmt::format("{:.2f}", *r.end_step_mean).c_str() : "n/a");
+  return 0;
+}
+
+int cmd_list() {
+  auto print_entries = [](const char* title, const std::vector<envs::CatalogEntry>& entries) {
+    std::printf("%s:\n", title);
+    for (const auto& e : entries) {
+      std::printf("  %-24s %s\n", e.name.c_str(), e.description.c_str());
+      if (!e.variants.empty()) {
+        std::string v;
+        for (const auto& s : e.variants) v += (v.empty() ? "" : ", ") + s;
+        std::printf("  %-24s variants: %s\n", "", v.c_str());
+      }
+    }
+  };
+  print_entries("environments", envs::env_catalog());
+  print_entries("wrappers", envs::wrapper_catalog());
+  print_entries("algorithms", algos::algorithm_catalog());
+  std::printf("experiments:\n");
+  std::vector<fs::path> dirs = {"experiments", fs::path(UTOPIA_SOURCE_DIR) / "experiments"};
+  for (const auto& dir : dirs) {
+    if (!fs::is_directory(dir)) continue;
+    std::vector<std::string> files;
+    for (const auto& entry : fs::directory_iterator(dir))
+      if (entry.path().extension() == ".json") files.push_back(entry.path().string());
+    std::sort(files.begin(), files.end());
+    for (const auto& f : files) {
+      std::string description;
+      try {
+        description = runner::load_experiment(f).description;
+      } catch (const std::exception& e) {
+        description = std::string("(invalid: ") + e.what() + ")";
+      }
+      std::printf("  %-40s %s\n", f.c_str(), description.c_str());
+    }
+    break;
+  }
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"utopia: model-based cooperative multi-agent RL on LibTorch"};
+  app.require_subcommand(1);
+
+  std::string file, run_dir, which = "latest";
+  std::vector<std::string> sets;
+  std::optional<uint64_t> seed;
+  std::optional<std::string> out;
+  std::optional<int64_t> env_steps;
+  std::optional<int> episodes;
+  bool quiet = false;
+
+  CLI::App* run = app.add_subcommand("run", "run an experiment file");
+  run->add_option("file", file, "experiment JSON file")->required();
+  run->add_option("--set", sets, "override a config key: PATH=VALUE (VALUE is JSON)");
+  run->add_option("--seed", seed, "the run's seed (train.seed)");
+  run->add_option("--out", out, "run directory (default runs/<name>/seed<N>-<time>)");
+  run->add_flag("--quiet", quiet, "no progress line or log on stderr");
+
+  CLI::App* resume = app.add_subcommand("resume", "continue a run from its latest checkpoint");
+  resume->add_option("run_dir", run_dir, "run directory")->required();
+  resume->add_option("--env-steps", env_steps, "raise the budget (train.env_steps) first");
+  resume->add_flag("--quiet", quiet, "no progress line or log on stderr");
+
+  CLI::App* eval = app.add_subcommand("eval", "greedy evaluation of a saved policy");
+  eval->add_option("run_dir", run_dir, "run directory")->required();
+  eval->add_option("--episodes", episodes, "episodes (default: the config's eval.episodes)");
+  eval->add_option("--checkpoint", which, "latest, or a checkpoint file");
+
+  CLI::App* list = app.add_subcommand("list", "environments, wrappers, algorithms, experiment files");
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    int code = app.exit(e);
+    return code == 0 ? 0 : 2;
+  }
+
+  try {
+    runner::install_stop_handlers();
+    if (run->parsed()) return cmd_run(file, sets, seed, out, quiet);
+    if (resume->parsed()) return cmd_resume(run_dir, env_steps, quiet);
+    if (eval->parsed()) return cmd_eval(run_dir, episodes, which);
+    if (list->parsed()) return cmd_list();
+  } catch (const UserError& e) {
+    std::fprintf(stderr, "error: %s\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "internal error: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,129 @@
+#include "utopia/data/episode_buffer.h"
+
+#include <algorithm>
+#include <numeric>
+
+#include <fmt/format.h>
+#include <fmt/ranges.h>
+#include <torch/torch.h>
+
+#include "utopia/core/errors.h"
+
+namespace utopia::data {
+
+namespace {
+
+torch::Tensor from_vector(const void* data, std::vector<int64_t> sizes, torch::Dtype dtype) {
+  return torch::from_blob(const_cast<void*>(data), sizes, torch::TensorOptions().dtype(dtype)).clone();
+}
+
+}  // namespace
+
+EpisodeBuffer::EpisodeBuffer(EpisodeShape s, int64_t capacity) : shape_(s), capacity_(capacity) {
+  const int64_t c = capacity, t = s.max_steps, n = s.n_agents;
+  obs_ = torch::zeros({c, t + 1, n, s.obs_dim});
+  state_ = torch::zeros({c, t + 1, s.state_dim});
+  avail_ = torch::zeros({c, t + 1, n, s.n_actions}, torch::kBool);
+  actions_ = torch::zeros({c, t, n}, torch::kInt64);
+  reward_ = torch::zeros({c, t});
+  terminated_ = torch::zeros({c, t});
+  filled_ = torch::zeros({c, t});
+  length_ = torch::zeros({c}, torch::kInt64);
+}
+
+void EpisodeBuffer::insert(const EpisodeBatch& b) {
+  const int64_t e = b.n_episodes, t = shape_.max_steps, n = shape_.n_agents;
+  auto obs = from_vector(b.obs.data(), {e, t + 1, n, shape_.obs_dim}, torch::kFloat32);
+  auto state = from_vector(b.state.data(), {e, t + 1, shape_.state_dim}, torch::kFloat32);
+  auto avail = from_vector(b.avail.data(), {e, t + 1, n, shape_.n_actions}, torch::kUInt8).to(torch::kBool);
+  auto actions = from_vector(b.actions.data(), {e, t, n}, torch::kInt64);
+  auto reward = from_vector(b.reward.data(), {e, t}, torch::kFloat32);
+  auto terminated = from_vector(b.terminated.data(), {e, t}, torch::kFloat32);
+  auto filled = from_vector(b.filled.data(), {e, t}, torch::kFloat32);
+  auto length = from_vector(b.length.data(), {e}, torch::kInt64);
+  // Slots in ring order; one index_copy_ per tensor.
+  std::vector<int64_t> slots(static_cast<size_t>(e));
+  for (int64_t i = 0; i < e; ++i) slots[static_cast<size_t>(i)] = (next_ + i) % capacity_;
+  auto index = torch::tensor(slots, torch::kInt64);
+  obs_.index_copy_(0, index, obs);
+  state_.index_copy_(0, index, state);
+  avail_.index_copy_(0, index, avail);
+  actions_.index_copy_(0, index, actions);
+  reward_.index_copy_(0, index, reward);
+  terminated_.index_copy_(0, index, terminated);
+  filled_.index_copy_(0, index, filled);
+  length_.index_copy_(0, index, length);
+  next_ = (next_ + e) % capacity_;
+  size_ = std::min(capacity_, size_ + e);
+}
+
+EpisodeTensors EpisodeBuffer::sample(int64_t batch_size, std::mt19937_64& rng) const {
+  // Uniform without replacement: a partial Fisher-Yates shuffle of the filled slots.
+  std::vector<int64_t> slots(static_cast<size_t>(size_));
+  std::iota(slots.begin(), slots.end(), 0);
+  for (int64_t i = 0; i < batch_size; ++i) {
+    std::uniform_int_distribution<int64_t> pick(i, size_ - 1);
+    std::swap(slots[static_cast<size_t>(i)], slots[static_cast<size_t>(pick(rng))]);
+  }
+  slots.resize(static_cast<size_t>(batch_size));
+  return gather(slots);
+}
+
+EpisodeTensors EpisodeBuffer::gather(const std::vector<int64_t>& slots) const {
+  auto index = torch::tensor(slots, torch::kInt64);
+  int64_t t = length_.index_select(0, index).max().item<int64_t>();
+  EpisodeTensors out;
+  out.obs = obs_.index_select(0, index).slice(1, 0, t + 1);
+  out.state = state_.index_select(0, index).slice(1, 0, t + 1);
+  out.avail = avail_.index_select(0, index).slice(1, 0, t + 1);
+  out.actions = actions_.index_select(0, index).slice(1, 0, t);
+  out.reward = reward_.index_select(0, index).slice(1, 0, t);
+  out.terminated = terminated_.index_select(0, index).slice(1, 0, t);
+  out.filled = filled_.index_select(0, index).slice(1, 0, t);
+  return out;
+}
+
+void EpisodeBuffer::save(torch::serialize::OutputArchive& archive) const {
+  archive.write("size", torch::tensor(size_));
+  archive.write("next", torch::tensor(next_));
+  archive.write("obs", obs_.slice(0, 0, size_));
+  archive.write("state", state_.slice(0, 0, size_));
+  archive.write("avail", avail_.slice(0, 0, size_));
+  archive.write("actions", actions_.slice(0, 0, size_));
+  archive.write("reward", reward_.slice(0, 0, size_));
+  archive.write("terminated", terminated_.slice(0, 0, size_));
+  archive.write("filled", filled_.slice(0, 0, size_));
+  archive.write("length", length_.slice(0, 0, size_));
+}
+
+void EpisodeBuffer::load(torch::serialize::InputArchive& archive) {
+  torch::Tensor size, next;
+  archive.read("size", size);
+  archive.read("next", next);
+  size_ = size.item<int64_t>();
+  next_ = next.item<int64_t>();
+  if (size_ < 0 || size_ > capacity_ || next_ < 0 || next_ >= std::max<int64_t>(capacity_, 1))
+    throw CheckpointError(fmt::format(
+        "the checkpoint's replay buffer holds {} episodes, more than this run's capacity of {}.",
+        size_, capacity_));
+  auto restore = [&](const char* key, torch::Tensor& dst) {
+    torch::Tensor src;
+    archive.read(key, src);
+    if (src.sizes().size() != dst.sizes().size() || src.size(0) != size_ ||
+        src.sizes().slice(1) != dst.sizes().slice(1))
+      throw CheckpointError(fmt::format(
+          "the checkpoint's replay buffer field \"{}\" has shape {}, which does not fit this run.",
+          key, fmt::join(src.sizes(), "x")));
+    dst.slice(0, 0, size_).copy_(src);
+  };
+  restore("obs", obs_);
+  restore("state", state_);
+  restore("avail", avail_);
+  restore("actions", actions_);
+  restore("reward", reward_);
+  restore("terminated", terminated_);
+  restore("filled", filled_);
+  restore("length", length_);
+}
+
+}  // namespace utopia::data

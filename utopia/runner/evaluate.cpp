@@ -1,0 +1,42 @@
+#include "utopia/runner/evaluate.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "utopia/core/rng.h"
+#include "utopia/runner/episode_runner.h"
+
+namespace utopia::runner {
+
+uint64_t eval_seed(uint64_t run_seed) { return derive_seed(run_seed, stream_id("eval")); }
+
+EvalResult evaluate(algos::Algorithm& algorithm, const envs::EnvMaker& make_env, int episodes,
+                    uint64_t seed) {
+  constexpr int kMaxParallel = 32;
+  EpisodeRunner runner(make_env, std::min(episodes, kMaxParallel), seed);
+  std::vector<envs::EpisodeStats> all;
+  while (static_cast<int>(all.size()) < episodes) {
+    auto batch = runner.run(algorithm, 0, /*explore=*/false, nullptr);
+    all.insert(all.end(), batch.episodes.begin(), batch.episodes.end());
+  }
+  all.resize(static_cast<size_t>(episodes));
+
+  EvalResult r;
+  r.episodes = episodes;
+  double sum = 0, sum_sq = 0, wins = 0, length = 0;
+  for (const auto& e : all) {
+    sum += e.episode_return;
+    sum_sq += e.episode_return * e.episode_return;
+    wins += e.won ? 1 : 0;
+    length += e.length;
+  }
+  r.return_mean = sum / episodes;
+  r.return_std = std::sqrt(std::max(0.0, sum_sq / episodes - r.return_mean * r.return_mean));
+  r.length_mean = length / episodes;
+  const envs::EnvSpec& spec = runner.spec();
+  if (spec.reports_win) r.win_rate = wins / episodes;
+  if (spec.reports_end_step) r.end_step_mean = r.length_mean;
+  return r;
+}
+
+}  // namespace utopia::runner

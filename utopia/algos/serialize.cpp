@@ -1,0 +1,55 @@
+#include "utopia/algos/serialize.h"
+
+#include <sstream>
+
+#include <torch/torch.h>
+
+namespace utopia::algos {
+
+void write_string(torch::serialize::OutputArchive& archive, const std::string& key,
+                  const std::string& value) {
+  auto bytes = torch::empty({static_cast<int64_t>(value.size())}, torch::kUInt8);
+  std::memcpy(bytes.data_ptr(), value.data(), value.size());
+  archive.write(key, bytes);
+}
+
+std::string read_string(torch::serialize::InputArchive& archive, const std::string& key) {
+  torch::Tensor bytes;
+  archive.read(key, bytes);
+  bytes = bytes.contiguous();
+  return std::string(static_cast<const char*>(bytes.data_ptr()), static_cast<size_t>(bytes.numel()));
+}
+
+void write_rng(torch::serialize::OutputArchive& archive, const std::string& key,
+               const std::mt19937_64& rng) {
+  std::ostringstream out;
+  out << rng;
+  write_string(archive, key, out.str());
+}
+
+void read_rng(torch::serialize::InputArchive& archive, const std::string& key, std::mt19937_64& rng) {
+  std::istringstream in(read_string(archive, key));
+  in >> rng;
+}
+
+void blend_parameters(const torch::nn::Module& src, torch::nn::Module& dst, double tau) {
+  torch::NoGradGuard no_grad;
+  auto from = src.parameters();
+  auto to = dst.parameters();
+  for (size_t i = 0; i < from.size(); ++i) {
+    if (tau >= 1.0)
+      to[i].copy_(from[i]);
+    else
+      to[i].mul_(1.0 - tau).add_(from[i], tau);
+  }
+}
+
+void append_parameters(const torch::nn::Module& module, std::vector<float>& out) {
+  for (const auto& p : module.parameters()) {
+    auto flat = p.detach().contiguous().view(-1);
+    const float* data = flat.data_ptr<float>();
+    out.insert(out.end(), data, data + flat.numel());
+  }
+}
+
+}  // namespace utopia::algos

@@ -1,0 +1,28 @@
+// Small helpers for LibTorch archives: strings and std generators as byte tensors,
+// and copying parameters between modules.
+#pragma once
+
+#include <random>
+#include <string>
+
+#include <torch/nn/module.h>
+#include <torch/serialize/input-archive.h>
+#include <torch/serialize/output-archive.h>
+
+namespace utopia::algos {
+
+void write_string(torch::serialize::OutputArchive& archive, const std::string& key,
+                  const std::string& value);
+std::string read_string(torch::serialize::InputArchive& archive, const std::string& key);
+
+void write_rng(torch::serialize::OutputArchive& archive, const std::string& key,
+               const std::mt19937_64& rng);
+void read_rng(torch::serialize::InputArchive& archive, const std::string& key, std::mt19937_64& rng);
+
+// dst <- tau * src + (1 - tau) * dst for every parameter (tau = 1: a hard copy).
+void blend_parameters(const torch::nn::Module& src, torch::nn::Module& dst, double tau);
+
+// All parameters of `module`, flattened in registration order, appended to `out`.
+void append_parameters(const torch::nn::Module& module, std::vector<float>& out);
+
+}  // namespace utopia::algos

@@ -1,0 +1,55 @@
+// Episode replay buffer (PyMARL's ReplayBuffer): a ring of whole padded episodes,
+// sampled uniformly without replacement.
+#pragma once
+
+#include <cstdint>
+#include <random>
+#include <vector>
+
+#include <torch/types.h>
+
+#include "utopia/data/episode_batch.h"
+
+namespace torch::serialize {
+class OutputArchive;
+class InputArchive;
+}  // namespace torch::serialize
+
+namespace utopia::data {
+
+// A sampled batch, cut to the longest episode in it. T = that length.
+struct EpisodeTensors {
+  torch::Tensor obs;         // [B, T+1, N, obs_dim] float
+  torch::Tensor state;       // [B, T+1, state_dim] float
+  torch::Tensor avail;       // [B, T+1, N, n_actions] bool
+  torch::Tensor actions;     // [B, T, N] int64
+  torch::Tensor reward;      // [B, T] float
+  torch::Tensor terminated;  // [B, T] float
+  torch::Tensor filled;      // [B, T] float
+};
+
+class EpisodeBuffer {
+ public:
+  EpisodeBuffer(EpisodeShape shape, int64_t capacity);
+
+  void insert(const EpisodeBatch& batch);
+  int64_t size() const { return size_; }
+  int64_t capacity() const { return capacity_; }
+  bool can_sample(int64_t batch_size) const { return size_ >= batch_size; }
+  EpisodeTensors sample(int64_t batch_size, std::mt19937_64& rng) const;
+  // The given episodes (slots), cut to the longest of them.
+  EpisodeTensors gather(const std::vector<int64_t>& slots) const;
+
+  // Only the filled slots are written.
+  void save(torch::serialize::OutputArchive& archive) const;
+  void load(torch::serialize::InputArchive& archive);
+
+ private:
+  EpisodeShape shape_;
+  int64_t capacity_;
+  int64_t size_ = 0;
+  int64_t next_ = 0;
+  torch::Tensor obs_, state_, avail_, actions_, reward_, terminated_, filled_, length_;
+};
+
+}  // namespace utopia::data

@@ -1,0 +1,29 @@
+// Greedy evaluation of an algorithm's policy over a fixed set of episodes.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+
+#include "envs/env.h"
+#include "utopia/algos/algorithm.h"
+
+namespace utopia::runner {
+
+struct EvalResult {
+  int episodes = 0;
+  double return_mean = 0.0;
+  double return_std = 0.0;
+  std::optional<double> win_rate;       // envs that report wins
+  std::optional<double> end_step_mean;  // envs whose metric is the end step
+  double length_mean = 0.0;
+};
+
+// Episode k of evaluation copy i uses derive_seed(seed, i, k): every evaluation of a
+// run sees the same episodes, so evaluations are comparable across a run.
+EvalResult evaluate(algos::Algorithm& algorithm, const envs::EnvMaker& make_env, int episodes,
+                    uint64_t seed);
+
+// The seed of a run's evaluation episodes.
+uint64_t eval_seed(uint64_t run_seed);
+
+}  // namespace utopia::runner
