@@ -1,0 +1,108 @@
+// A table of bad experiment files and the message each must give; a good one resolves
+// every default.
+#include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
+
+#include "utopia/core/errors.h"
+#include "utopia/runner/experiment.h"
+
+using namespace utopia;
+using nlohmann::json;
+
+namespace {
+
+json base_config() {
+  return json::parse(R"({
+    "env": {"name": "mmdp", "goal_reward": 20},
+    "algo": {"name": "qmix", "lr": 0.0005},
+    "train": {"env_steps": 1000}
+  })");
+}
+
+json with(const std::string& patch_text) {
+  json config = base_config();
+  config.merge_patch(json::parse(patch_text));
+  return config;
+}
+
+}  // namespace
+
+TEST_CASE("bad experiment files are refused with a message naming the key", "[runner][config]") {
+  struct Case {
+    const char* what;
+    json config;
+    std::vector<std::string> message_parts;
+  };
+  std::vector<Case> cases = {
+      {"misspelled section", with(R"({"trian": {"seed": 1}})"),
+       {"unknown config key \"trian\"", "did you mean \"train\""}},
+      {"misspelled algo key", with(R"({"algo": {"lrr": 0.1}})"),
+       {"\"algo.lrr\"", "did you mean \"algo.lr\""}},
+      {"misspelled nested wrapper key",
+       with(R"({"env": {"wrappers": [{"name": "distractors", "kk": 2}]}})"),
+       {"\"env.wrappers[0].kk\"", "did you mean \"env.wrappers[0].k\""}},
+      {"key of another algorithm", with(R"({"algo": {"name": "vdn", "mixing_embed": 8}})"),
+       {"\"algo.mixing_embed\""}},
+      {"wrong type", with(R"({"algo": {"lr": "fast"}})"),
+       {"\"algo.lr\"", "expected a number", "\"fast\""}},
+      {"integer expected", with(R"({"train": {"num_envs": 1.5}})"),
+       {"\"train.num_envs\"", "expected an integer"}},
+      {"out of range", with(R"({"algo": {"gamma": 1.5}})"),
+       {"\"algo.gamma\"", "1.5 is not in [0, 1]"}},
+      {"below minimum", with(R"({"train": {"num_envs": 0}})"), {"\"train.num_envs\"", "0 is not in [1"}},
+      {"missing required env name", with(R"({"env": {"name": null}})"),
+       {"\"env.name\" is required but missing", "\"mmdp\"", "\"tiger_trap\""}},
+      {"missing required algo name", with(R"({"algo": {"name": null}})"),
+       {"\"algo.name\" is required but missing", "\"qmix\""}},
+      {"misspelled env name", with(R"({"env": {"name": "mmpd"}})"),
+       {"\"env.name\"", "unknown value \"mmpd\"", "did you mean \"mmdp\""}},
+      {"misspelled wrapper name", with(R"({"env": {"wrappers": [{"name": "distractor"}]}})"),
+       {"\"env.wrappers[0].name\"", "did you mean \"distractors\""}},
+      {"value not in the allowed set", with(R"({"env": {"goal_reward": 7}})"),
+       {"\"env.goal_reward\"", "7", "use one of 1, 20"}},
+      {"bad choice", with(R"({"log": {"progress": "fancy"}})"),
+       {"\"log.progress\"", "allowed are \"auto\", \"plain\", \"off\""}},
+      {"section of the wrong type", with(R"({"env": "mmdp"})"), {"\"env\"", "expected an object"}},
+      {"wrappers not a list", with(R"({"env": {"wrappers": {"name": "obs_noise"}}})"),
+       {"\"env.wrappers\"", "an array of objects"}},
+      {"flag of the wrong type", with(R"({"algo": {"double_q": 1}})"),
+       {"\"algo.double_q\"", "true or false"}},
+  };
+  for (const auto& c : cases) {
+    INFO(c.what << ": " << c.config.dump());
+    bool threw = false;
+    try {
+      runner::parse_experiment(c.config, "test");
+    } catch (const ConfigError& e) {
+      threw = true;
+      std::string message = e.what();
+      INFO("message: " << message);
+      for (const auto& part : c.message_parts) CHECK(message.find(part) != std::string::npos);
+    }
+    CHECK(threw);
+  }
+}
+
+TEST_CASE("a good experiment resolves every default into its config", "[runner][config]") {
+  auto x = runner::parse_experiment(base_config(), "test");
+  REQUIRE(x.name == "test");
+  REQUIRE(x.env_name == "mmdp");
+  REQUIRE(x.algo_name == "qmix");
+  REQUIRE(x.config["algo"]["batch_size"] == 32);
+  REQUIRE(x.config["algo"]["optimizer"] == "rmsprop");
+  REQUIRE(x.config["algo"]["epsilon_anneal_steps"] == 50000);
+  REQUIRE(x.config["train"]["seed"] == 1);
+  REQUIRE(x.config["env"]["wrappers"] == json::array());
+  REQUIRE(x.log.interval == x.eval.interval);
+  // The resolved config is itself a valid experiment and resolves to itself.
+  auto again = runner::parse_experiment(x.config, "test");
+  REQUIRE(again.config == x.config);
+}
+
+TEST_CASE("experiment files name themselves in errors", "[runner][config]") {
+  REQUIRE_THROWS_WITH(runner::load_experiment("/nonexistent/x.json"),
+                      Catch::Contains("cannot open experiment file \"/nonexistent/x.json\""));
+  REQUIRE_THROWS_WITH(runner::load_experiment(UTOPIA_SOURCE_DIR "/experiments/mmdp_qmix.json",
+                                              {"algo.lrr=0.1"}),
+                      Catch::Contains("did you mean \"algo.lr\"") && Catch::Contains("mmdp_qmix.json"));
+}

@@ -1,0 +1,160 @@
+// Checkpoints: round trip, exact resume, refusal of damaged or foreign checkpoints.
+#include <filesystem>
+#include <fstream>
+
+#include <catch2/catch.hpp>
+#include <torch/torch.h>
+
+#include "run_test_util.h"
+#include "utopia/core/checkpoint_file.h"
+#include "utopia/core/errors.h"
+#include "utopia/core/metrics.h"
+#include "utopia/runner/checkpoint.h"
+#include "utopia/runner/trainer.h"
+
+using namespace utopia;
+namespace fs = std::filesystem;
+
+namespace {
+
+runner::TrainerOptions quiet() {
+  runner::TrainerOptions o;
+  o.quiet = true;
+  return o;
+}
+
+// Rows without the fields that measure time.
+std::vector<MetricRow> timeless_rows(const std::string& run_dir) {
+  auto rows = read_metrics_jsonl((fs::path(run_dir) / "metrics.jsonl").string());
+  for (auto& row : rows) {
+    row.erase("wall_seconds");
+    row.erase("charts/SPS");
+  }
+  return rows;
+}
+
+bool same_rows(const std::vector<MetricRow>& a, const std::vector<MetricRow>& b) {
+  if (a.size() != b.size()) return false;
+  for (size_t i = 0; i < a.size(); ++i) {
+    if (a[i].size() != b[i].size()) return false;
+    for (const auto& [key, value] : a[i]) {
+      double other = b[i].at(key);
+      if (!(value == other || (std::isnan(value) && std::isnan(other)))) return false;
+    }
+  }
+  return true;
+}
+
+std::vector<float> final_parameters(const runner::Experiment& x, const std::string& run_dir) {
+  auto algorithm = x.make_algorithm(x.make_env()->spec(), 0);
+  auto latest = list_checkpoints((fs::path(run_dir) / "checkpoints").string()).back().path;
+  runner::load_algorithm(latest, *algorithm);
+  return algorithm->parameter_snapshot();
+}
+
+}  // namespace
+
+TEST_CASE("QMIX: a run stopped at N and resumed to 2N equals the uninterrupted run", "[runner][resume]") {
+  for (int num_envs : {1, 3}) {
+    INFO("num_envs " << num_envs);
+    auto x = runner::parse_experiment(test::small_qmix_config(1600, num_envs), "resume");
+    std::string full = test::fresh_dir("resume_full");
+    std::string parts = test::fresh_dir("resume_parts");
+
+    auto a = runner::train(x, full, quiet());
+    REQUIRE(a.finished);
+
+    auto stop_at_half = quiet();
+    stop_at_half.stop_when = [](int64_t steps) { return steps >= 800; };
+    auto b1 = runner::train(x, parts, stop_at_half);
+    REQUIRE_FALSE(b1.finished);
+    REQUIRE(b1.summary["env_steps"].get<int64_t>() >= 800);
+    REQUIRE(b1.summary["env_steps"].get<int64_t>() < 1600);
+    auto resume = quiet();
+    resume.resume = true;
+    auto b2 = runner::train(x, parts, resume);
+    REQUIRE(b2.finished);
+
+    auto rows_a = timeless_rows(full), rows_b = timeless_rows(parts);
+    REQUIRE(rows_a.size() >= 10);
+    REQUIRE(same_rows(rows_a, rows_b));
+    REQUIRE(a.summary["episodes"] == b2.summary["episodes"]);
+    REQUIRE(a.summary["eval_return_mean"] == b2.summary["eval_return_mean"]);
+    auto pa = final_parameters(x, full), pb = final_parameters(x, parts);
+    REQUIRE(pa.size() > 1000);
+    REQUIRE(pa == pb);  // bit for bit
+  }
+}
+
+TEST_CASE("a checkpoint round-trips the whole algorithm, generators included", "[runner][checkpoint]") {
+  auto x = runner::parse_experiment(test::small_qmix_config(400, 2), "roundtrip");
+  std::string dir = test::fresh_dir("roundtrip");
+  runner::train(x, dir, quiet());
+  auto spec = x.make_env()->spec();
+  auto path = list_checkpoints((fs::path(dir) / "checkpoints").string()).back().path;
+  auto one = x.make_algorithm(spec, 1), two = x.make_algorithm(spec, 2);
+  runner::load_algorithm(path, *one);
+  runner::load_algorithm(path, *two);
+  REQUIRE(one->parameter_snapshot() == two->parameter_snapshot());
+  // Same exploration draws and the same training step after loading.
+  auto env = x.make_env();
+  env->reset(5);
+  std::vector<float> obs(static_cast<size_t>(spec.n_agents * spec.obs_dim));
+  std::vector<uint8_t> avail(static_cast<size_t>(spec.n_agents * spec.n_actions));
+  env->write_obs(obs.data());
+  env->write_avail_actions(avail.data());
+  std::vector<int64_t> a1, a2;
+  one->begin_episodes(1);
+  two->begin_episodes(1);
+  for (int i = 0; i < 50; ++i) {
+    one->act(obs.data(), avail.data(), 1, 0, true, a1);
+    two->act(obs.data(), avail.data(), 1, 0, true, a2);
+    REQUIRE(a1 == a2);
+  }
+  auto r1 = one->train(400, 1000), r2 = two->train(400, 1000);
+  REQUIRE(r1.size() == 1);
+  REQUIRE(r1[0] == r2[0]);
+  REQUIRE(one->parameter_snapshot() == two->parameter_snapshot());
+}
+
+TEST_CASE("a damaged, missing or foreign checkpoint is refused and nothing restarts", "[runner][checkpoint]") {
+  auto x = runner::parse_experiment(test::small_qmix_config(400, 1), "damaged");
+  std::string dir = test::fresh_dir("damaged");
+  auto stop = quiet();
+  stop.stop_when = [](int64_t steps) { return steps >= 200; };
+  runner::train(x, dir, stop);
+  auto checkpoints = list_checkpoints((fs::path(dir) / "checkpoints").string());
+  REQUIRE(checkpoints.size() == 1);
+  const std::string path = checkpoints.back().path;
+  auto rows_before = read_metrics_jsonl((fs::path(dir) / "metrics.jsonl").string()).size();
+
+  // A different config (another learning rate) is refused.
+  auto other = test::small_qmix_config(400, 1);
+  other["algo"]["lr"] = 0.01;
+  auto resume = quiet();
+  resume.resume = true;
+  REQUIRE_THROWS_WITH(runner::train(runner::parse_experiment(other, "damaged"), dir, resume),
+                      Catch::Contains("different experiment config"));
+  // A raised budget is fine (checked below after damage is repaired).
+
+  std::string backup = path + ".bak";
+  fs::copy_file(path, backup);
+  {
+    std::fstream f(path, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(static_cast<std::streamoff>(fs::file_size(path) / 2));
+    f.put('\x5a');
+    f.put('\xa5');
+  }
+  REQUIRE_THROWS_AS(runner::train(x, dir, resume), CheckpointError);
+  REQUIRE_THROWS_WITH(runner::train(x, dir, resume), Catch::Contains(path));
+  fs::resize_file(path, fs::file_size(path) / 3);
+  REQUIRE_THROWS_WITH(runner::train(x, dir, resume), Catch::Contains("truncated"));
+  REQUIRE(read_metrics_jsonl((fs::path(dir) / "metrics.jsonl").string()).size() == rows_before);
+
+  fs::rename(backup, path);
+  auto done = runner::train(x, dir, resume);
+  REQUIRE(done.finished);
+
+  std::string empty = test::fresh_dir("no_checkpoint");
+  REQUIRE_THROWS_WITH(runner::train(x, empty, resume), Catch::Contains("no checkpoint to resume from"));
+}

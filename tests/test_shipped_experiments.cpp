@@ -1,0 +1,52 @@
+// Every shipped experiment file is valid and runs end to end at a tiny budget.
+#include <filesystem>
+
+#include <catch2/catch.hpp>
+
+#include "run_test_util.h"
+#include "utopia/core/checkpoint_file.h"
+#include "utopia/core/metrics.h"
+#include "utopia/runner/checkpoint.h"
+#include "utopia/runner/evaluate.h"
+#include "utopia/runner/trainer.h"
+
+using namespace utopia;
+namespace fs = std::filesystem;
+
+TEST_CASE("every shipped experiment file runs at a tiny budget", "[runner][experiments]") {
+  std::vector<fs::path> files;
+  for (const auto& entry : fs::directory_iterator(fs::path(UTOPIA_SOURCE_DIR) / "experiments"))
+    if (entry.path().extension() == ".json") files.push_back(entry.path());
+  std::sort(files.begin(), files.end());
+  REQUIRE(files.size() >= 6);
+  for (const auto& file : files) {
+    INFO("experiment " << file.string());
+    auto x = runner::load_experiment(file.string(),
+                                     {"train.env_steps=300", "eval.interval=150", "eval.episodes=2",
+                                      "checkpoint.interval=200", "log.progress=\"off\""});
+    REQUIRE_FALSE(x.description.empty());
+    std::string dir = test::fresh_dir("shipped_" + file.stem().string());
+    runner::TrainerOptions options;
+    options.quiet = true;
+    auto result = runner::train(x, dir, options);
+    REQUIRE(result.finished);
+    for (const char* key : {"env_steps", "episodes", "wall_seconds", "sps", "eval_return_mean",
+                            "eval_return_std", "eval_win_rate", "eval_end_step_mean"})
+      REQUIRE(result.summary.contains(key));
+    REQUIRE(result.summary["env_steps"].get<int64_t>() >= 300);
+    REQUIRE(fs::exists(fs::path(dir) / "config.json"));
+    REQUIRE(fs::exists(fs::path(dir) / "summary.json"));
+    REQUIRE(fs::exists(fs::path(dir) / "metrics.csv"));
+    REQUIRE(fs::exists(fs::path(dir) / "log.txt"));
+    auto rows = read_metrics_jsonl((fs::path(dir) / "metrics.jsonl").string());
+    REQUIRE(rows.size() >= 2);
+    REQUIRE(std::isfinite(rows.back().at("eval/return_mean")));
+    // The saved policy evaluates as `utopia eval` would.
+    auto checkpoints = list_checkpoints((fs::path(dir) / "checkpoints").string());
+    REQUIRE_FALSE(checkpoints.empty());
+    auto algorithm = x.make_algorithm(x.make_env()->spec(), 0);
+    runner::load_algorithm(checkpoints.back().path, *algorithm);
+    auto ev = runner::evaluate(*algorithm, x.make_env, 2, runner::eval_seed(x.train.seed));
+    REQUIRE(ev.return_mean == Approx(result.summary["eval_return_mean"].get<double>()));
+  }
+}

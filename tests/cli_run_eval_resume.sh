@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# utopia run, eval, resume --env-steps, and refusal of a corrupted checkpoint.
+set -euo pipefail
+utopia=$1 experiment=$2 dir=$3
+rm -rf "$dir"
+fail() { echo "FAILED: $*" >&2; exit 1; }
+
+"$utopia" run "$experiment" --out "$dir" --seed 3 --set train.env_steps=600 --set eval.interval=300 \
+  --set checkpoint.interval=300 > "$dir.run.txt" 2>&1 || fail "run exited $?: $(cat "$dir.run.txt")"
+grep -q "results: quickstart" "$dir.run.txt" || fail "no results table"
+for f in config.json metrics.jsonl metrics.csv summary.json log.txt; do
+  [ -s "$dir/$f" ] || fail "missing $f"
+done
+grep -q '"seed": 3' "$dir/config.json" || fail "--seed not in config.json"
+grep -q '"eval_end_step_mean"' "$dir/summary.json" || fail "summary lacks eval_end_step_mean"
+
+"$utopia" eval "$dir" --episodes 3 > "$dir.eval.txt" 2>&1 || fail "eval exited $?"
+grep -q "episodes *3" "$dir.eval.txt" || fail "eval did not run 3 episodes: $(cat "$dir.eval.txt")"
+grep -q "end step" "$dir.eval.txt" || fail "eval printed no end step"
+
+"$utopia" resume "$dir" --env-steps 900 --quiet > "$dir.resume.txt" 2>&1 || fail "resume exited $?"
+grep -q '"env_steps": 9[0-9][0-9]' "$dir/summary.json" || fail "resume did not reach 900 steps"
+
+# Corrupt the newest checkpoint: eval and resume refuse it with exit code 2, naming the file.
+latest=$(ls "$dir"/checkpoints/*.utck | sort | tail -n 1)
+printf 'garbage' | dd of="$latest" bs=1 seek=100 conv=notrunc status=none
+set +e
+"$utopia" eval "$dir" > "$dir.bad.txt" 2>&1
+code=$?
+set -e
+[ "$code" = 2 ] || fail "eval of a corrupted checkpoint exited $code"
+grep -q "corrupted" "$dir.bad.txt" || fail "no corruption message: $(cat "$dir.bad.txt")"
+grep -q "$(basename "$latest")" "$dir.bad.txt" || fail "message does not name the file"
+set +e
+"$utopia" resume "$dir" --env-steps 1200 > "$dir.bad2.txt" 2>&1
+code=$?
+set -e
+[ "$code" = 2 ] || fail "resume from a corrupted checkpoint exited $code"
+echo "ok"
