@@ -22,12 +22,12 @@ struct EnvSpec {
   std::vector<std::string> obs_features;    // obs_dim names
   std::vector<std::string> state_features;  // state_dim names
   std::vector<int> noise_obs_features;      // obs indices added by noise wrappers
-  bool reports_win = false;       // episodes end in a win or not (tiger_trap, SMAC)
+  bool reports_win = false;                 // episodes end in a win or not (tiger_trap, SMAC)
   bool reports_end_step = false;  // the step an episode ends at is the task's metric (mmdp)
 };
 
 struct StepResult {
-  float reward = 0.0f;     // team reward
+  float reward = 0.0f;      // team reward
   bool terminated = false;  // the episode ended inside the task
   bool truncated = false;   // the episode limit was reached
   bool won = false;

@@ -29,7 +29,8 @@ struct WrapperRegistration {
 
 const std::vector<EnvRegistration>& env_registry() {
   static const std::vector<EnvRegistration> registry = {
-      {{"mmdp", "the paper's two-agent rebound toy (Fig. 3a); metric: end step (optimum 5)",
+      {{"mmdp",
+        "the paper's two-agent rebound toy (Fig. 3a); metric: end step (optimum 5)",
         {"goal_reward=1", "goal_reward=20"}},
        [](ConfigReader& c) -> EnvMaker {
          MmdpOptions o = parse_mmdp_options(c);
@@ -56,7 +57,8 @@ const std::vector<WrapperRegistration>& wrapper_registry() {
          };
        }},
       {{"controlled_distractors",
-        "k features per agent that its own action moves, reward-irrelevant (the paper's z)", {}},
+        "k features per agent that its own action moves, reward-irrelevant (the paper's z)",
+        {}},
        [](ConfigReader& c) -> Wrap {
          ControlledDistractorsOptions o;
          o.k = static_cast<int>(c.integer("k", o.k, 1, 4096));
@@ -86,7 +88,8 @@ std::vector<std::string> names_of(const std::vector<Registration>& registry) {
 }
 
 template <typename Registration>
-const Registration& find_by_name(const std::vector<Registration>& registry, const std::string& name) {
+const Registration& find_by_name(const std::vector<Registration>& registry,
+                                 const std::string& name) {
   for (const auto& r : registry)
     if (r.entry.name == name) return r;
   throw std::logic_error("unregistered name " + name);  // choice() validated it

@@ -36,7 +36,8 @@ void VectorEnv::read_buffers(int i) {
 void VectorEnv::reset_one(int i) {
   auto idx = static_cast<size_t>(i);
   int64_t episode = episode_counters_[idx]++;
-  envs_[idx]->reset(derive_seed(options_.seed, static_cast<uint64_t>(i), static_cast<uint64_t>(episode)));
+  envs_[idx]->reset(
+      derive_seed(options_.seed, static_cast<uint64_t>(i), static_cast<uint64_t>(episode)));
   current_[idx] = EpisodeStats{i, episode, 0.0, 0, false, false};
   running_[idx] = 1;
   read_buffers(i);
@@ -55,9 +56,9 @@ void VectorEnv::step(const std::vector<int64_t>& actions) {
   const int n_agents = spec().n_agents;
   size_t expected = static_cast<size_t>(size() * n_agents);
   if (actions.size() != expected)
-    throw InvalidActionError(fmt::format(
-        "{} actions were given for {} envs of {} agents each; expected {}.", actions.size(), size(),
-        n_agents, expected));
+    throw InvalidActionError(
+        fmt::format("{} actions were given for {} envs of {} agents each; expected {}.",
+                    actions.size(), size(), n_agents, expected));
   for (int i = 0; i < size(); ++i) {
     auto idx = static_cast<size_t>(i);
     if (!running_[idx]) {
@@ -97,8 +98,9 @@ std::vector<EpisodeStats> VectorEnv::take_finished() {
 
 void VectorEnv::set_episode_counters(std::vector<int64_t> counters) {
   if (counters.size() != envs_.size())
-    throw CheckpointError(fmt::format("the checkpoint holds episode counters for {} envs, the run has {}.",
-                                      counters.size(), envs_.size()));
+    throw CheckpointError(
+        fmt::format("the checkpoint holds episode counters for {} envs, the run has {}.",
+                    counters.size(), envs_.size()));
   episode_counters_ = std::move(counters);
 }
 

@@ -7,7 +7,8 @@ namespace utopia::modules {
 RecurrentAgentImpl::RecurrentAgentImpl(RecurrentAgentOptions options) : options_(options) {
   fc1_ = register_module("fc1", torch::nn::Linear(options_.input_dim, options_.hidden));
   gru_ = register_module(
-      "gru", torch::nn::GRU(torch::nn::GRUOptions(options_.hidden, options_.hidden).batch_first(true)));
+      "gru",
+      torch::nn::GRU(torch::nn::GRUOptions(options_.hidden, options_.hidden).batch_first(true)));
   fc2_ = register_module("fc2", torch::nn::Linear(options_.hidden, options_.n_actions));
 }
 

@@ -21,7 +21,8 @@ struct RecurrentAgentOptions {
 class RecurrentAgentImpl : public torch::nn::Module {
  public:
   explicit RecurrentAgentImpl(RecurrentAgentOptions options);
-  // inputs [rows, T, input_dim], h0 [1, rows, hidden] -> (q [rows, T, n_actions], h [1, rows, hidden])
+  // inputs [rows, T, input_dim], h0 [1, rows, hidden] -> (q [rows, T, n_actions], h [1, rows,
+  // hidden])
   std::tuple<torch::Tensor, torch::Tensor> forward(const torch::Tensor& inputs,
                                                    const torch::Tensor& h0);
   torch::Tensor initial_state(int64_t rows) const;

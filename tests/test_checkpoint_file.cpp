@@ -46,7 +46,8 @@ TEST_CASE("checkpoint files round-trip and refuse damage", "[core][checkpoint]")
 TEST_CASE("checkpoints are listed by step and pruned to the newest K", "[core][checkpoint]") {
   fs::path dir = fs::temp_directory_path() / "utopia_test_ckpt_prune";
   fs::remove_all(dir);
-  for (int64_t step : {300, 100, 200, 1000}) write_checkpoint_file(checkpoint_path(dir.string(), step), "x");
+  for (int64_t step : {300, 100, 200, 1000})
+    write_checkpoint_file(checkpoint_path(dir.string(), step), "x");
   auto all = list_checkpoints(dir.string());
   REQUIRE(all.size() == 4);
   REQUIRE(all.front().env_steps == 100);

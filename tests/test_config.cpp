@@ -22,8 +22,9 @@ TEST_CASE("config reader returns defaults, given values, and records both", "[co
   REQUIRE(r.integer("buffer", 5000, 1) == 5000);
   REQUIRE(r.choice("name", "qmix", {"qmix", "vdn"}) == "qmix");
   REQUIRE(r.flag("double_q", true));
-  REQUIRE(resolved == json{{"lr", 0.01}, {"batch", 16}, {"buffer", 5000}, {"name", "qmix"},
-                           {"double_q", true}});
+  REQUIRE(
+      resolved ==
+      json{{"lr", 0.01}, {"batch", 16}, {"buffer", 5000}, {"name", "qmix"}, {"double_q", true}});
   // An integral float is accepted as an integer (1e3 in JSON).
   json f = {{"n", 1e3}};
   json fr;
@@ -44,8 +45,9 @@ TEST_CASE("unknown keys are named with their path and the closest valid key", "[
   ConfigReader root(input, resolved, "");
   auto algo = root.section("algo");
   algo.real("lr", 5e-4);
-  REQUIRE_THROWS_WITH(check_unknown_keys(input, resolved),
-                      Catch::Contains("\"algo.lrr\"") && Catch::Contains("did you mean \"algo.lr\""));
+  REQUIRE_THROWS_WITH(
+      check_unknown_keys(input, resolved),
+      Catch::Contains("\"algo.lrr\"") && Catch::Contains("did you mean \"algo.lr\""));
 }
 
 namespace {
@@ -62,8 +64,8 @@ TEST_CASE("extends merges parent and child, overrides apply last", "[core][confi
   write_file(dir / "base", "parent.json",
              R"({"env": {"name": "mmdp", "goal_reward": 20}, "algo": {"lr": 0.1, "batch": 4},
                  "list": [1, 2]})");
-  fs::path child = write_file(dir, "child.json",
-                              R"({"extends": "base/parent.json", "algo": {"lr": 0.2}, "list": [3]})");
+  fs::path child = write_file(
+      dir, "child.json", R"({"extends": "base/parent.json", "algo": {"lr": 0.2}, "list": [3]})");
   json merged = load_experiment_file(child.string());
   REQUIRE(merged["algo"]["lr"] == 0.2);
   REQUIRE(merged["algo"]["batch"] == 4);
@@ -73,7 +75,7 @@ TEST_CASE("extends merges parent and child, overrides apply last", "[core][confi
 
   apply_override(merged, "algo.lr=3e-4");
   apply_override(merged, "env.name=tiger_trap");  // not JSON: a plain string
-  apply_override(merged, "train.seed=7");          // creates the section
+  apply_override(merged, "train.seed=7");         // creates the section
   apply_override(merged, "list.0=9");
   REQUIRE(merged["algo"]["lr"] == 3e-4);
   REQUIRE(merged["env"]["name"] == "tiger_trap");

@@ -2,8 +2,8 @@
 #include <random>
 #include <set>
 
-#include <catch2/catch.hpp>
 #include <fmt/format.h>
+#include <catch2/catch.hpp>
 
 #include "env_test_util.h"
 #include "envs/vector_env.h"

@@ -62,13 +62,13 @@ TEST_CASE("mmdp: back from I stays, G is absorbing, observations are one-hot", "
   int64_t b[2] = {B, S};
   auto r = env.step(b);
   REQUIRE(env.node(0) == Mmdp::kGoal);  // absorbing
-  REQUIRE(r.reward == -1.0f);            // teammate not there yet
+  REQUIRE(r.reward == -1.0f);           // teammate not there yet
   float obs[22];
   env.write_obs(obs);
   // agent 0: own G, mate I, time 6/20
   float expected0[11] = {0, 0, 0, 0, 1, 1, 0, 0, 0, 0, 0.3f};
   for (int i = 0; i < 11; ++i) REQUIRE(obs[i] == Approx(expected0[i]));
-  REQUIRE(obs[11 + 0] == 1.0f);  // agent 1 own I
+  REQUIRE(obs[11 + 0] == 1.0f);      // agent 1 own I
   REQUIRE(obs[11 + 5 + 4] == 1.0f);  // its mate at G
   float state[11];
   env.write_state(state);

@@ -1,7 +1,7 @@
 // The QMIX family's networks and acting: monotonic mixing, sequence vs step-by-step
 // recurrence, epsilon schedule, action masking.
-#include <catch2/catch.hpp>
 #include <torch/torch.h>
+#include <catch2/catch.hpp>
 
 #include "envs/mmdp/mmdp.h"
 #include "envs/tiger_trap/tiger_trap.h"
@@ -26,7 +26,8 @@ TEST_CASE("QMIX mixer is monotonic: dQ_tot/dQ_i >= 0 on random inputs", "[module
   }
 }
 
-TEST_CASE("recurrent agent: one sequence call equals stepping one step at a time", "[modules][agent]") {
+TEST_CASE("recurrent agent: one sequence call equals stepping one step at a time",
+          "[modules][agent]") {
   torch::manual_seed(1);
   modules::RecurrentAgent agent(modules::RecurrentAgentOptions{6, 4, 16});
   auto inputs = torch::randn({3, 5, 6});

@@ -2,8 +2,8 @@
 #include <filesystem>
 #include <fstream>
 
-#include <catch2/catch.hpp>
 #include <torch/torch.h>
+#include <catch2/catch.hpp>
 
 #include "run_test_util.h"
 #include "utopia/core/checkpoint_file.h"
@@ -54,7 +54,8 @@ std::vector<float> final_parameters(const runner::Experiment& x, const std::stri
 
 }  // namespace
 
-TEST_CASE("QMIX: a run stopped at N and resumed to 2N equals the uninterrupted run", "[runner][resume]") {
+TEST_CASE("QMIX: a run stopped at N and resumed to 2N equals the uninterrupted run",
+          "[runner][resume]") {
   for (int num_envs : {1, 3}) {
     INFO("num_envs " << num_envs);
     auto x = runner::parse_experiment(test::small_qmix_config(1600, num_envs), "resume");
@@ -86,7 +87,8 @@ TEST_CASE("QMIX: a run stopped at N and resumed to 2N equals the uninterrupted r
   }
 }
 
-TEST_CASE("a checkpoint round-trips the whole algorithm, generators included", "[runner][checkpoint]") {
+TEST_CASE("a checkpoint round-trips the whole algorithm, generators included",
+          "[runner][checkpoint]") {
   auto x = runner::parse_experiment(test::small_qmix_config(400, 2), "roundtrip");
   std::string dir = test::fresh_dir("roundtrip");
   runner::train(x, dir, quiet());
@@ -117,7 +119,8 @@ TEST_CASE("a checkpoint round-trips the whole algorithm, generators included", "
   REQUIRE(one->parameter_snapshot() == two->parameter_snapshot());
 }
 
-TEST_CASE("a damaged, missing or foreign checkpoint is refused and nothing restarts", "[runner][checkpoint]") {
+TEST_CASE("a damaged, missing or foreign checkpoint is refused and nothing restarts",
+          "[runner][checkpoint]") {
   auto x = runner::parse_experiment(test::small_qmix_config(400, 1), "damaged");
   std::string dir = test::fresh_dir("damaged");
   auto stop = quiet();
@@ -156,5 +159,6 @@ TEST_CASE("a damaged, missing or foreign checkpoint is refused and nothing resta
   REQUIRE(done.finished);
 
   std::string empty = test::fresh_dir("no_checkpoint");
-  REQUIRE_THROWS_WITH(runner::train(x, empty, resume), Catch::Contains("no checkpoint to resume from"));
+  REQUIRE_THROWS_WITH(runner::train(x, empty, resume),
+                      Catch::Contains("no checkpoint to resume from"));
 }

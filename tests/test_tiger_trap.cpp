@@ -10,7 +10,8 @@ namespace {
 constexpr int64_t N = TigerTrap::kNoop, S = TigerTrap::kStay, F = TigerTrap::kForward;
 }
 
-TEST_CASE("tiger_trap: one tiger's sacrifice lets the other reach the meat: return 9", "[envs][tiger]") {
+TEST_CASE("tiger_trap: one tiger's sacrifice lets the other reach the meat: return 9",
+          "[envs][tiger]") {
   TigerTrap env;
   env.reset(5);
   int64_t t1[2] = {F, S};

@@ -10,7 +10,8 @@ using namespace utopia;
 
 TEST_CASE("distractors: AR(1) features, untouched by actions, appended to obs and state",
           "[envs][wrappers]") {
-  auto env = test::make(R"({"name": "mmdp", "wrappers": [{"name": "distractors", "k": 2, "rho": 0.9}]})");
+  auto env =
+      test::make(R"({"name": "mmdp", "wrappers": [{"name": "distractors", "k": 2, "rho": 0.9}]})");
   const auto& s = env->spec();
   REQUIRE(s.obs_dim == 11 + 2);
   REQUIRE(s.state_dim == 11 + 2 * 2);
@@ -85,7 +86,8 @@ TEST_CASE("controlled_distractors: the agent's own action moves its features by 
 TEST_CASE("obs_noise: Gaussian noise of scale sigma on the observation, clean state",
           "[envs][wrappers]") {
   auto clean = test::make(R"({"name": "tiger_trap"})");
-  auto noisy = test::make(R"({"name": "tiger_trap", "wrappers": [{"name": "obs_noise", "sigma": 0.5}]})");
+  auto noisy =
+      test::make(R"({"name": "tiger_trap", "wrappers": [{"name": "obs_noise", "sigma": 0.5}]})");
   REQUIRE(noisy->spec().obs_dim == clean->spec().obs_dim);
   std::vector<float> a(20), b(20), b2(20), sa(10), sb(10);
   double sum_sq = 0;

@@ -20,11 +20,12 @@ TigerTrap::TigerTrap(TigerTrapOptions options) : options_(options) {
   spec_.n_agents = 2;
   spec_.n_actions = 3;
   spec_.episode_limit = options_.episode_limit;
-  spec_.obs_features = {"own_at_start",  "own_on_trap",  "own_alive",  "meat_distance", "trap_covered",
-                        "mate_at_start", "mate_on_trap", "mate_alive", "bird_x",        "bird_y"};
-  spec_.state_features = {"tiger0_at_start", "tiger0_on_trap", "tiger0_alive", "tiger1_at_start",
-                          "tiger1_on_trap",  "tiger1_alive",   "trap_covered", "bird_x",
-                          "bird_y",          "time"};
+  spec_.obs_features = {"own_at_start", "own_on_trap",   "own_alive",    "meat_distance",
+                        "trap_covered", "mate_at_start", "mate_on_trap", "mate_alive",
+                        "bird_x",       "bird_y"};
+  spec_.state_features = {
+      "tiger0_at_start", "tiger0_on_trap", "tiger0_alive", "tiger1_at_start", "tiger1_on_trap",
+      "tiger1_alive",    "trap_covered",   "bird_x",       "bird_y",          "time"};
   spec_.obs_dim = static_cast<int>(spec_.obs_features.size());
   spec_.state_dim = static_cast<int>(spec_.state_features.size());
   spec_.reports_win = true;

@@ -61,8 +61,8 @@ class AddedFeaturesWrapper : public Wrapper {
 };
 
 struct DistractorsOptions {
-  int k = 4;          // features per agent
-  double rho = 0.9;   // AR(1) coefficient: f' = rho f + sqrt(1 - rho^2) eps
+  int k = 4;         // features per agent
+  double rho = 0.9;  // AR(1) coefficient: f' = rho f + sqrt(1 - rho^2) eps
 };
 
 // Transition-irrelevant noise (the paper's y): independent AR(1) processes.

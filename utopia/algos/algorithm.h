@@ -47,6 +47,7 @@ class Algorithm {
 };
 
 // Builds an algorithm for an env, with its own seed for everything random in it.
-using AlgorithmMaker = std::function<std::unique_ptr<Algorithm>(const envs::EnvSpec&, uint64_t seed)>;
+using AlgorithmMaker =
+    std::function<std::unique_ptr<Algorithm>(const envs::EnvSpec&, uint64_t seed)>;
 
 }  // namespace utopia::algos

@@ -17,7 +17,8 @@ std::string read_string(torch::serialize::InputArchive& archive, const std::stri
   torch::Tensor bytes;
   archive.read(key, bytes);
   bytes = bytes.contiguous();
-  return std::string(static_cast<const char*>(bytes.data_ptr()), static_cast<size_t>(bytes.numel()));
+  return std::string(static_cast<const char*>(bytes.data_ptr()),
+                     static_cast<size_t>(bytes.numel()));
 }
 
 void write_rng(torch::serialize::OutputArchive& archive, const std::string& key,
@@ -27,7 +28,8 @@ void write_rng(torch::serialize::OutputArchive& archive, const std::string& key,
   write_string(archive, key, out.str());
 }
 
-void read_rng(torch::serialize::InputArchive& archive, const std::string& key, std::mt19937_64& rng) {
+void read_rng(torch::serialize::InputArchive& archive, const std::string& key,
+              std::mt19937_64& rng) {
   std::istringstream in(read_string(archive, key));
   in >> rng;
 }

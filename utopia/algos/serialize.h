@@ -17,7 +17,8 @@ std::string read_string(torch::serialize::InputArchive& archive, const std::stri
 
 void write_rng(torch::serialize::OutputArchive& archive, const std::string& key,
                const std::mt19937_64& rng);
-void read_rng(torch::serialize::InputArchive& archive, const std::string& key, std::mt19937_64& rng);
+void read_rng(torch::serialize::InputArchive& archive, const std::string& key,
+              std::mt19937_64& rng);
 
 // dst <- tau * src + (1 - tau) * dst for every parameter (tau = 1: a hard copy).
 void blend_parameters(const torch::nn::Module& src, torch::nn::Module& dst, double tau);

@@ -5,10 +5,10 @@
 #include <iostream>
 #include <optional>
 
-#include <CLI/CLI.hpp>
 #include <fmt/format.h>
-#include <nlohmann/json.hpp>
 #include <torch/torch.h>
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
 
 #include "envs/registry.h"
 #include "utopia/algos/registry.h"
@@ -45,7 +45,8 @@ void print_results(const json& s, const std::string& run_dir) {
   line("episodes", s["episodes"].dump());
   line("wall time", format_duration(s["wall_seconds"].get<double>()));
   line("SPS", number_or_na(s["sps"], "{:.0f}"));
-  line("eval return", number_or_na(s["eval_return_mean"]) + " ± " + number_or_na(s["eval_return_std"]) +
+  line("eval return", number_or_na(s["eval_return_mean"]) + " ± " +
+                          number_or_na(s["eval_return_std"]) +
                           fmt::format(" ({} greedy episodes)", s["eval_episodes"].dump()));
   line("eval win rate", number_or_na(s["eval_win_rate"]));
   line("eval end step", number_or_na(s["eval_end_step_mean"]));
@@ -57,8 +58,10 @@ void print_results(const json& s, const std::string& run_dir) {
 int finish_training(const runner::TrainResult& result, const std::string& run_dir) {
   print_results(result.summary, run_dir);
   if (!result.finished) {
-    std::fprintf(stderr, "stopped before the budget; the checkpoint is saved. Resume with: utopia resume %s\n",
-                 run_dir.c_str());
+    std::fprintf(
+        stderr,
+        "stopped before the budget; the checkpoint is saved. Resume with: utopia resume %s\n",
+        run_dir.c_str());
     return kExitInterrupted;
   }
   return 0;
@@ -104,12 +107,14 @@ int cmd_eval(const std::string& run_dir, std::optional<int> episodes, const std:
   auto algorithm = x.make_algorithm(spec, derive_seed(x.train.seed, stream_id("algorithm")));
   runner::load_algorithm(path, *algorithm);
   int n = episodes.value_or(x.eval.episodes);
-  runner::EvalResult r = runner::evaluate(*algorithm, x.make_env, n, runner::eval_seed(x.train.seed));
+  runner::EvalResult r =
+      runner::evaluate(*algorithm, x.make_env, n, runner::eval_seed(x.train.seed));
   std::printf("greedy evaluation of %s (%s on %s), checkpoint %s\n", x.name.c_str(),
               x.algo_name.c_str(), x.env_name.c_str(), path.c_str());
   std::printf("  %-16s %d\n", "episodes", r.episodes);
   std::printf("  %-16s %.3f ± %.3f\n", "return", r.return_mean, r.return_std);
-  std::printf("  %-16s %s\n", "win rate", r.win_rate ? fmt::format("{:.3f}", *r.win_rate).c_str() : "n/a");
+  std::printf("  %-16s %s\n", "win rate",
+              r.win_rate ? fmt::format("{:.3f}", *r.win_rate).c_str() : "n/a");
   std::printf("  %-16s %s\n", "end step",
               r.end_step_mean ? fmt::format("{:.2f}", *r.end_step_mean).c_str() : "n/a");
   return 0;
@@ -183,7 +188,8 @@ int main(int argc, char** argv) {
   eval->add_option("--episodes", episodes, "episodes (default: the config's eval.episodes)");
   eval->add_option("--checkpoint", which, "latest, or a checkpoint file");
 
-  CLI::App* list = app.add_subcommand("list", "environments, wrappers, algorithms, experiment files");
+  CLI::App* list =
+      app.add_subcommand("list", "environments, wrappers, algorithms, experiment files");
 
   try {
     app.parse(argc, argv);

@@ -42,8 +42,8 @@ void write_all(int fd, const char* data, size_t size, const std::string& path) {
     ssize_t n = ::write(fd, data, size);
     if (n < 0) {
       if (errno == EINTR) continue;
-      throw std::runtime_error(fmt::format("writing checkpoint \"{}\" failed: {}", path,
-                                           std::strerror(errno)));
+      throw std::runtime_error(
+          fmt::format("writing checkpoint \"{}\" failed: {}", path, std::strerror(errno)));
     }
     data += n;
     size -= static_cast<size_t>(n);
@@ -58,8 +58,8 @@ void write_checkpoint_file(const std::string& path, const std::string& payload) 
   std::string tmp = path + ".tmp";
   int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd < 0)
-    throw std::runtime_error(fmt::format("cannot create checkpoint \"{}\": {}", tmp,
-                                         std::strerror(errno)));
+    throw std::runtime_error(
+        fmt::format("cannot create checkpoint \"{}\": {}", tmp, std::strerror(errno)));
   try {
     char header[kHeaderSize];
     uint64_t size = payload.size();
@@ -70,7 +70,8 @@ void write_checkpoint_file(const std::string& path, const std::string& payload) 
     write_all(fd, header, kHeaderSize, tmp);
     write_all(fd, payload.data(), payload.size(), tmp);
     if (::fsync(fd) != 0)
-      throw std::runtime_error(fmt::format("fsync of \"{}\" failed: {}", tmp, std::strerror(errno)));
+      throw std::runtime_error(
+          fmt::format("fsync of \"{}\" failed: {}", tmp, std::strerror(errno)));
   } catch (...) {
     ::close(fd);
     ::unlink(tmp.c_str());
@@ -97,9 +98,10 @@ std::string read_checkpoint_file(const std::string& path) {
   std::memcpy(&size, bytes.data() + sizeof(kMagic), sizeof(size));
   std::memcpy(&crc, bytes.data() + sizeof(kMagic) + sizeof(size), sizeof(crc));
   if (bytes.size() - kHeaderSize != size)
-    throw CheckpointError(fmt::format(
-        "checkpoint \"{}\" is truncated or padded ({} payload bytes, header says {}); refusing to load it.",
-        path, bytes.size() - kHeaderSize, size));
+    throw CheckpointError(
+        fmt::format("checkpoint \"{}\" is truncated or padded ({} payload bytes, header says {}); "
+                    "refusing to load it.",
+                    path, bytes.size() - kHeaderSize, size));
   std::string payload = bytes.substr(kHeaderSize);
   if (crc32_of(payload) != crc)
     throw CheckpointError(fmt::format(

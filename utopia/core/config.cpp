@@ -74,7 +74,8 @@ int64_t ConfigReader::integer(const std::string& key, int64_t default_value, int
                               int64_t max) {
   int64_t value = default_value;
   if (const json* v = find(key)) {
-    bool integral_float = v->is_number_float() && std::floor(v->get<double>()) == v->get<double>() &&
+    bool integral_float = v->is_number_float() &&
+                          std::floor(v->get<double>()) == v->get<double>() &&
                           std::abs(v->get<double>()) < 9e15;
     if (!v->is_number_integer() && !v->is_number_unsigned() && !integral_float)
       wrong_type(key_path(key), *v, "an integer");
@@ -116,10 +117,9 @@ std::string ConfigReader::choice(const std::string& key, const std::string& defa
   std::string value = text(key, default_value);
   if (std::find(allowed.begin(), allowed.end(), value) == allowed.end()) {
     std::string hint = closest_match(value, allowed);
-    throw ConfigError(fmt::format("config key \"{}\" has an unknown value \"{}\"{}: allowed are {}.",
-                                  key_path(key), value,
-                                  hint.empty() ? "" : fmt::format(" (did you mean \"{}\"?)", hint),
-                                  join_quoted(allowed)));
+    throw ConfigError(fmt::format(
+        "config key \"{}\" has an unknown value \"{}\"{}: allowed are {}.", key_path(key), value,
+        hint.empty() ? "" : fmt::format(" (did you mean \"{}\"?)", hint), join_quoted(allowed)));
   }
   return value;
 }
@@ -137,9 +137,11 @@ int64_t ConfigReader::integer_choice(const std::string& key, int64_t default_val
   int64_t value = integer(key, default_value);
   if (std::find(allowed.begin(), allowed.end(), value) == allowed.end()) {
     std::string list;
-    for (size_t i = 0; i < allowed.size(); ++i) list += (i ? ", " : "") + std::to_string(allowed[i]);
-    throw ConfigError(fmt::format("config key \"{}\" has a value {} that is not allowed: use one of {}.",
-                                  key_path(key), value, list));
+    for (size_t i = 0; i < allowed.size(); ++i)
+      list += (i ? ", " : "") + std::to_string(allowed[i]);
+    throw ConfigError(
+        fmt::format("config key \"{}\" has a value {} that is not allowed: use one of {}.",
+                    key_path(key), value, list));
   }
   return value;
 }
@@ -210,8 +212,9 @@ void check_unknown_keys(const json& input, const json& resolved, const std::stri
         std::string section = path.empty() ? "the top level" : "\"" + path + "\"";
         throw ConfigError(fmt::format(
             "unknown config key \"{}\"{}; valid keys in {} are {}.", child_path,
-            hint.empty() ? "" : fmt::format(" (did you mean \"{}\"?)",
-                                            path.empty() ? hint : path + "." + hint),
+            hint.empty()
+                ? ""
+                : fmt::format(" (did you mean \"{}\"?)", path.empty() ? hint : path + "." + hint),
             section, join_quoted(known)));
       }
       check_unknown_keys(*it, *match, child_path);

@@ -20,8 +20,8 @@ json read_json(const fs::path& path) {
   try {
     return json::parse(in);
   } catch (const json::parse_error& e) {
-    throw ConfigError(fmt::format("experiment file \"{}\" is not valid JSON: {}", path.string(),
-                                  e.what()));
+    throw ConfigError(
+        fmt::format("experiment file \"{}\" is not valid JSON: {}", path.string(), e.what()));
   }
 }
 
@@ -29,21 +29,22 @@ json load_recursive(const fs::path& path, std::vector<fs::path>& chain) {
   fs::path canonical = fs::weakly_canonical(path);
   for (const auto& p : chain)
     if (p == canonical)
-      throw ConfigError(fmt::format("experiment file \"{}\" extends itself through a cycle.",
-                                    path.string()));
+      throw ConfigError(
+          fmt::format("experiment file \"{}\" extends itself through a cycle.", path.string()));
   chain.push_back(canonical);
   json config = read_json(path);
   if (!config.is_object())
-    throw ConfigError(fmt::format("experiment file \"{}\" must hold a JSON object at the top level.",
-                                  path.string()));
+    throw ConfigError(fmt::format(
+        "experiment file \"{}\" must hold a JSON object at the top level.", path.string()));
   if (auto it = config.find("extends"); it != config.end()) {
     if (!it->is_string())
       throw ConfigError(fmt::format("config key \"extends\" in \"{}\" must be a file path string.",
                                     path.string()));
     fs::path parent_path = path.parent_path() / it->get<std::string>();
     if (!fs::exists(parent_path))
-      throw ConfigError(fmt::format("config key \"extends\" in \"{}\" names \"{}\", which does not exist.",
-                                    path.string(), parent_path.string()));
+      throw ConfigError(
+          fmt::format("config key \"extends\" in \"{}\" names \"{}\", which does not exist.",
+                      path.string(), parent_path.string()));
     config.erase(it);
     json parent = load_recursive(parent_path, chain);
     merge_into(parent, config);
@@ -73,8 +74,8 @@ json load_experiment_file(const std::string& path) {
 void apply_override(json& config, const std::string& assignment) {
   auto eq = assignment.find('=');
   if (eq == std::string::npos || eq == 0)
-    throw ConfigError(fmt::format("override \"{}\" is not of the form PATH=VALUE (e.g. algo.lr=3e-4).",
-                                  assignment));
+    throw ConfigError(fmt::format(
+        "override \"{}\" is not of the form PATH=VALUE (e.g. algo.lr=3e-4).", assignment));
   std::string path = assignment.substr(0, eq);
   std::string text = assignment.substr(eq + 1);
   json value = json::parse(text, nullptr, /*allow_exceptions=*/false);
@@ -84,7 +85,8 @@ void apply_override(json& config, const std::string& assignment) {
   size_t start = 0;
   while (true) {
     size_t dot = path.find('.', start);
-    std::string part = path.substr(start, dot == std::string::npos ? std::string::npos : dot - start);
+    std::string part =
+        path.substr(start, dot == std::string::npos ? std::string::npos : dot - start);
     if (part.empty())
       throw ConfigError(fmt::format("override \"{}\" has an empty path component.", assignment));
     bool last = dot == std::string::npos;
@@ -93,12 +95,13 @@ void apply_override(json& config, const std::string& assignment) {
       try {
         index = std::stoul(part);
       } catch (const std::exception&) {
-        throw ConfigError(fmt::format("override \"{}\": \"{}\" indexes an array and must be a number.",
-                                      assignment, part));
+        throw ConfigError(fmt::format(
+            "override \"{}\": \"{}\" indexes an array and must be a number.", assignment, part));
       }
       if (index >= node->size())
-        throw ConfigError(fmt::format("override \"{}\": index {} is past the end of an array of {}.",
-                                      assignment, index, node->size()));
+        throw ConfigError(
+            fmt::format("override \"{}\": index {} is past the end of an array of {}.", assignment,
+                        index, node->size()));
       node = &(*node)[index];
     } else {
       if (!node->is_object()) *node = json::object();

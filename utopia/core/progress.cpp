@@ -34,12 +34,12 @@ void ProgressLine::update(int64_t steps, double sps, const std::string& last_eva
   last_print_ = now;
   printed_once_ = true;
   double eta = sps > 0 ? static_cast<double>(options_.total_steps - steps) / sps : NAN;
-  std::string line = fmt::format("[{}] {}/{} steps ({:.0f}%)  {:.0f} SPS  ETA {}{}", options_.label,
-                                 steps, options_.total_steps,
-                                 100.0 * static_cast<double>(steps) /
-                                     static_cast<double>(std::max<int64_t>(1, options_.total_steps)),
-                                 sps, format_duration(eta),
-                                 last_eval.empty() ? "" : "  eval: " + last_eval);
+  std::string line =
+      fmt::format("[{}] {}/{} steps ({:.0f}%)  {:.0f} SPS  ETA {}{}", options_.label, steps,
+                  options_.total_steps,
+                  100.0 * static_cast<double>(steps) /
+                      static_cast<double>(std::max<int64_t>(1, options_.total_steps)),
+                  sps, format_duration(eta), last_eval.empty() ? "" : "  eval: " + last_eval);
   if (interactive_) {
     std::fprintf(stderr, "\r\033[K%s", line.c_str());
     drawn_ = true;

@@ -10,11 +10,11 @@
 namespace utopia {
 
 struct ProgressOptions {
-  std::string label;            // shown first on the line
-  int64_t total_steps = 0;      // the budget
-  double plain_period_s = 10;   // period of plain lines when not interactive
-  bool force_plain = false;     // never redraw (tests, --quiet pipes)
-  bool silent = false;          // print nothing
+  std::string label;           // shown first on the line
+  int64_t total_steps = 0;     // the budget
+  double plain_period_s = 10;  // period of plain lines when not interactive
+  bool force_plain = false;    // never redraw (tests, --quiet pipes)
+  bool silent = false;         // print nothing
 };
 
 class ProgressLine {

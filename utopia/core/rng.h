@@ -16,7 +16,9 @@ constexpr uint64_t splitmix64(uint64_t x) {
   return x ^ (x >> 31);
 }
 
-constexpr uint64_t derive_seed(uint64_t parent, uint64_t a) { return splitmix64(parent ^ splitmix64(a)); }
+constexpr uint64_t derive_seed(uint64_t parent, uint64_t a) {
+  return splitmix64(parent ^ splitmix64(a));
+}
 
 constexpr uint64_t derive_seed(uint64_t parent, uint64_t a, uint64_t b) {
   return derive_seed(derive_seed(parent, a), b);

@@ -19,14 +19,14 @@ struct EpisodeShape {
 struct EpisodeBatch {
   EpisodeShape shape;
   int n_episodes = 0;
-  std::vector<float> obs;           // [E, T+1, N, obs_dim]
-  std::vector<float> state;         // [E, T+1, state_dim]
-  std::vector<uint8_t> avail;       // [E, T+1, N, n_actions]
-  std::vector<int64_t> actions;     // [E, T, N]
-  std::vector<float> reward;        // [E, T]
-  std::vector<float> terminated;    // [E, T]  1 where the task ended (not the time limit)
-  std::vector<float> filled;        // [E, T]  1 for real steps
-  std::vector<int64_t> length;      // [E]
+  std::vector<float> obs;         // [E, T+1, N, obs_dim]
+  std::vector<float> state;       // [E, T+1, state_dim]
+  std::vector<uint8_t> avail;     // [E, T+1, N, n_actions]
+  std::vector<int64_t> actions;   // [E, T, N]
+  std::vector<float> reward;      // [E, T]
+  std::vector<float> terminated;  // [E, T]  1 where the task ended (not the time limit)
+  std::vector<float> filled;      // [E, T]  1 for real steps
+  std::vector<int64_t> length;    // [E]
 
   void resize(const EpisodeShape& s, int episodes) {
     shape = s;

@@ -14,7 +14,8 @@ namespace utopia::data {
 namespace {
 
 torch::Tensor from_vector(const void* data, std::vector<int64_t> sizes, torch::Dtype dtype) {
-  return torch::from_blob(const_cast<void*>(data), sizes, torch::TensorOptions().dtype(dtype)).clone();
+  return torch::from_blob(const_cast<void*>(data), sizes, torch::TensorOptions().dtype(dtype))
+      .clone();
 }
 
 }  // namespace
@@ -35,7 +36,8 @@ void EpisodeBuffer::insert(const EpisodeBatch& b) {
   const int64_t e = b.n_episodes, t = shape_.max_steps, n = shape_.n_agents;
   auto obs = from_vector(b.obs.data(), {e, t + 1, n, shape_.obs_dim}, torch::kFloat32);
   auto state = from_vector(b.state.data(), {e, t + 1, shape_.state_dim}, torch::kFloat32);
-  auto avail = from_vector(b.avail.data(), {e, t + 1, n, shape_.n_actions}, torch::kUInt8).to(torch::kBool);
+  auto avail =
+      from_vector(b.avail.data(), {e, t + 1, n, shape_.n_actions}, torch::kUInt8).to(torch::kBool);
   auto actions = from_vector(b.actions.data(), {e, t, n}, torch::kInt64);
   auto reward = from_vector(b.reward.data(), {e, t}, torch::kFloat32);
   auto terminated = from_vector(b.terminated.data(), {e, t}, torch::kFloat32);

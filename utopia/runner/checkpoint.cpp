@@ -28,12 +28,18 @@ json identity_of(json config) {
 }
 
 json state_to_json(const TrainerState& s) {
-  return {{"env_steps", s.env_steps},       {"episodes", s.episodes},
-          {"updates", s.updates},           {"metrics_rows", s.metrics_rows},
-          {"next_eval", s.next_eval},       {"next_log", s.next_log},
-          {"next_checkpoint", s.next_checkpoint}, {"wall_seconds", s.wall_seconds},
-          {"episode_counters", s.episode_counters}, {"open_row", s.open_row},
-          {"last_eval", s.last_eval},       {"best_eval", s.best_eval}};
+  return {{"env_steps", s.env_steps},
+          {"episodes", s.episodes},
+          {"updates", s.updates},
+          {"metrics_rows", s.metrics_rows},
+          {"next_eval", s.next_eval},
+          {"next_log", s.next_log},
+          {"next_checkpoint", s.next_checkpoint},
+          {"wall_seconds", s.wall_seconds},
+          {"episode_counters", s.episode_counters},
+          {"open_row", s.open_row},
+          {"last_eval", s.last_eval},
+          {"best_eval", s.best_eval}};
 }
 
 TrainerState state_from_json(const json& j) {
@@ -64,8 +70,9 @@ torch::serialize::InputArchive open_archive(const std::string& path, json& meta)
     throw CheckpointError(fmt::format("checkpoint \"{}\" cannot be read: {}", path, e.what()));
   }
   if (meta.value("format_version", 0) != kFormatVersion)
-    throw CheckpointError(fmt::format("checkpoint \"{}\" has format version {}, this build reads {}.",
-                                      path, meta.value("format_version", 0), kFormatVersion));
+    throw CheckpointError(
+        fmt::format("checkpoint \"{}\" has format version {}, this build reads {}.", path,
+                    meta.value("format_version", 0), kFormatVersion));
   return archive;
 }
 
@@ -88,7 +95,8 @@ void load_algorithm_from(torch::serialize::InputArchive& archive, const std::str
 void save_checkpoint(const std::string& path, const json& config, const TrainerState& state,
                      const algos::Algorithm& algorithm) {
   torch::serialize::OutputArchive archive;
-  json meta = {{"format_version", kFormatVersion}, {"config", config}, {"state", state_to_json(state)}};
+  json meta = {
+      {"format_version", kFormatVersion}, {"config", config}, {"state", state_to_json(state)}};
   algos::write_string(archive, "meta", meta.dump());
   torch::serialize::OutputArchive algo;
   algorithm.save(algo);
@@ -105,7 +113,8 @@ TrainerState load_checkpoint(const std::string& path, const json& config,
   auto archive = open_archive(path, meta);
   if (identity_of(meta.at("config")) != identity_of(config))
     throw CheckpointError(fmt::format(
-        "checkpoint \"{}\" was written by a different experiment config; refusing to load it.", path));
+        "checkpoint \"{}\" was written by a different experiment config; refusing to load it.",
+        path));
   load_algorithm_from(archive, path, algorithm);
   torch::Tensor rng_state;
   archive.read("torch_rng", rng_state);

@@ -25,8 +25,8 @@ BatchResult EpisodeRunner::run(algos::Algorithm& algorithm, int64_t env_steps, b
                 record->obs.begin() + static_cast<std::ptrdiff_t>(slot * obs_row));
     std::copy_n(envs_.state().begin() + static_cast<std::ptrdiff_t>(e * state_row), state_row,
                 record->state.begin() + static_cast<std::ptrdiff_t>(slot * state_row));
-    std::copy_n(envs_.avail_actions().begin() + static_cast<std::ptrdiff_t>(e * avail_row), avail_row,
-                record->avail.begin() + static_cast<std::ptrdiff_t>(slot * avail_row));
+    std::copy_n(envs_.avail_actions().begin() + static_cast<std::ptrdiff_t>(e * avail_row),
+                avail_row, record->avail.begin() + static_cast<std::ptrdiff_t>(slot * avail_row));
   };
 
   envs_.reset_all();

@@ -17,7 +17,7 @@ struct TrainOptions {
   int64_t env_steps = 200000;  // budget of environment steps (agent-steps count once)
   int num_envs = 1;            // episodes collected side by side per batch
   uint64_t seed = 1;
-  int threads = 1;             // LibTorch intra-op threads; 1 is fastest for small nets here
+  int threads = 1;  // LibTorch intra-op threads; 1 is fastest for small nets here
 };
 
 struct EvalOptions {
@@ -31,7 +31,7 @@ struct CheckpointOptions {
 };
 
 struct LogOptions {
-  int64_t interval = 0;         // env steps between metrics rows; 0: the eval interval
+  int64_t interval = 0;           // env steps between metrics rows; 0: the eval interval
   std::string progress = "auto";  // "auto" (redraw on a terminal), "plain", "off"
 };
 

@@ -14,14 +14,17 @@ namespace utopia::runner {
 
 namespace fs = std::filesystem;
 
-std::string make_run_dir(const std::string& name, uint64_t seed, const std::optional<std::string>& out) {
+std::string make_run_dir(const std::string& name, uint64_t seed,
+                         const std::optional<std::string>& out) {
   fs::path dir;
   if (out) {
     dir = *out;
-    if (fs::exists(dir / "config.json") || !list_checkpoints((dir / "checkpoints").string()).empty())
-      throw UserError(fmt::format(
-          "run directory \"{}\" already holds a run; resume it with utopia resume {} or choose another --out.",
-          dir.string(), dir.string()));
+    if (fs::exists(dir / "config.json") ||
+        !list_checkpoints((dir / "checkpoints").string()).empty())
+      throw UserError(
+          fmt::format("run directory \"{}\" already holds a run; resume it with utopia resume {} "
+                      "or choose another --out.",
+                      dir.string(), dir.string()));
   } else {
     std::time_t now = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
     char stamp[32];
@@ -56,7 +59,8 @@ nlohmann::json read_json_file(const std::string& path) {
 
 std::string resolve_checkpoint(const std::string& run_dir, const std::string& which) {
   if (which != "latest") {
-    if (!fs::exists(which)) throw CheckpointError(fmt::format("checkpoint \"{}\" does not exist.", which));
+    if (!fs::exists(which))
+      throw CheckpointError(fmt::format("checkpoint \"{}\" does not exist.", which));
     return which;
   }
   auto all = list_checkpoints((fs::path(run_dir) / "checkpoints").string());

@@ -9,7 +9,8 @@
 namespace utopia::runner {
 
 // `out` when given (it must not hold a run already), else runs/<name>/seed<seed>-<UTC time>.
-std::string make_run_dir(const std::string& name, uint64_t seed, const std::optional<std::string>& out);
+std::string make_run_dir(const std::string& name, uint64_t seed,
+                         const std::optional<std::string>& out);
 
 // Writes pretty JSON through a temporary file and a rename.
 void write_json_file(const std::string& path, const nlohmann::json& value);

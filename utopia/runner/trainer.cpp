@@ -48,8 +48,11 @@ struct OpenRow {
   json to_json() const {
     json a = json::object();
     for (const auto& [name, sc] : algo) a[name] = {sc.first, sc.second};
-    return {{"return_sum", return_sum}, {"length_sum", length_sum}, {"wins", wins},
-            {"episodes", episodes},     {"algo", a}};
+    return {{"return_sum", return_sum},
+            {"length_sum", length_sum},
+            {"wins", wins},
+            {"episodes", episodes},
+            {"algo", a}};
   }
   static OpenRow from_json(const json& j) {
     OpenRow r;
@@ -91,13 +94,17 @@ void advance_past(int64_t& next, int64_t interval, int64_t now) {
 
 std::vector<std::string> metric_columns(const std::vector<std::string>& algorithm_metrics,
                                         bool reports_win) {
-  std::vector<std::string> columns = {"env_steps",      "episodes",
-                                      "updates",        "wall_seconds",
-                                      "charts/SPS",     "charts/episodic_return",
+  std::vector<std::string> columns = {"env_steps",
+                                      "episodes",
+                                      "updates",
+                                      "wall_seconds",
+                                      "charts/SPS",
+                                      "charts/episodic_return",
                                       "charts/episodic_length"};
   if (reports_win) columns.push_back("charts/win_rate");
   columns.insert(columns.end(), algorithm_metrics.begin(), algorithm_metrics.end());
-  for (const char* c : {"eval/return_mean", "eval/return_std", "eval/win_rate", "eval/end_step_mean"})
+  for (const char* c :
+       {"eval/return_mean", "eval/return_std", "eval/win_rate", "eval/end_step_mean"})
     columns.emplace_back(c);
   return columns;
 }
@@ -262,11 +269,13 @@ TrainResult train(const Experiment& x, const std::string& run_dir, const Trainer
       {"eval_win_rate", eval_value("win_rate")},
       {"eval_end_step_mean", eval_value("end_step_mean")},
       {"best_eval_return", st.best_eval.is_null() ? json(nullptr) : st.best_eval["return_mean"]},
-      {"best_eval_first_env_steps", st.best_eval.is_null() ? json(nullptr) : st.best_eval["env_steps"]},
+      {"best_eval_first_env_steps",
+       st.best_eval.is_null() ? json(nullptr) : st.best_eval["env_steps"]},
   };
   write_json_file((fs::path(run_dir) / "summary.json").string(), result.summary);
   if (stopped)
-    note(fmt::format("stopped at {} env steps; resume with: utopia resume {}", st.env_steps, run_dir));
+    note(fmt::format("stopped at {} env steps; resume with: utopia resume {}", st.env_steps,
+                     run_dir));
   else
     note(fmt::format("finished {} env steps in {}", st.env_steps, format_duration(wall)));
   return result;

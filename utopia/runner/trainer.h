@@ -21,7 +21,7 @@ struct TrainerOptions {
 };
 
 struct TrainResult {
-  bool finished = false;  // the budget was reached (false: stopped, resumable)
+  bool finished = false;   // the budget was reached (false: stopped, resumable)
   nlohmann::json summary;  // as written to summary.json
 };
 

@@ -50,9 +50,10 @@ Qmix::Qmix(const envs::EnvSpec& spec, QmixOptions options, uint64_t seed)
     optimizer_ = std::make_unique<torch::optim::Adam>(
         parameters_, torch::optim::AdamOptions(options_.lr).eps(options_.optim_eps));
   } else {
-    optimizer_ = std::make_unique<torch::optim::RMSprop>(
-        parameters_,
-        torch::optim::RMSpropOptions(options_.lr).alpha(options_.optim_alpha).eps(options_.optim_eps));
+    optimizer_ = std::make_unique<torch::optim::RMSprop>(parameters_,
+                                                         torch::optim::RMSpropOptions(options_.lr)
+                                                             .alpha(options_.optim_alpha)
+                                                             .eps(options_.optim_eps));
   }
 }
 
@@ -119,11 +120,11 @@ torch::Tensor Qmix::sequence_inputs(const torch::Tensor& obs, const torch::Tenso
   const int64_t b = obs.size(0), t = obs.size(1);
   std::vector<torch::Tensor> parts{obs};
   if (options_.obs_agent_id)
-    parts.push_back(torch::eye(n_agents_).view({1, 1, n_agents_, n_agents_}).expand({b, t, -1, -1}));
+    parts.push_back(
+        torch::eye(n_agents_).view({1, 1, n_agents_, n_agents_}).expand({b, t, -1, -1}));
   if (options_.obs_last_action) {
     auto previous = torch::zeros({b, t, n_agents_, n_actions_});
-    if (t > 1)
-      previous.slice(1, 1, t).scatter_(3, actions.slice(1, 0, t - 1).unsqueeze(3), 1.0);
+    if (t > 1) previous.slice(1, 1, t).scatter_(3, actions.slice(1, 0, t - 1).unsqueeze(3), 1.0);
     parts.push_back(previous);
   }
   return torch::cat(parts, 3).permute({0, 2, 1, 3}).reshape({b * n_agents_, t, input_dim()});

@@ -39,7 +39,8 @@ class Qmix final : public Algorithm {
   // obs [B, T, N, O], actions [B, T-1, N] (the previous actions) -> agent inputs [B*N, T, in]
   torch::Tensor sequence_inputs(const torch::Tensor& obs, const torch::Tensor& actions) const;
   // Per-agent values to team values: [B, T, N] -> [B, T] (IQL keeps [B, T, N]).
-  torch::Tensor mix(modules::QmixMixer& mixer, const torch::Tensor& qs, const torch::Tensor& states);
+  torch::Tensor mix(modules::QmixMixer& mixer, const torch::Tensor& qs,
+                    const torch::Tensor& states);
   MetricRow update(const data::EpisodeTensors& batch, int64_t env_steps);
 
   QmixOptions options_;

@@ -37,7 +37,8 @@ QmixOptions parse_qmix_options(ConfigReader& c, const std::string& name) {
 
 double epsilon_at(const QmixOptions& o, int64_t env_steps) {
   if (o.epsilon_anneal_steps <= 0) return o.epsilon_finish;
-  double frac = std::min(1.0, static_cast<double>(env_steps) / static_cast<double>(o.epsilon_anneal_steps));
+  double frac =
+      std::min(1.0, static_cast<double>(env_steps) / static_cast<double>(o.epsilon_anneal_steps));
   return o.epsilon_start + frac * (o.epsilon_finish - o.epsilon_start);
 }
 

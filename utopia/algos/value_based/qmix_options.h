@@ -25,8 +25,8 @@ struct QmixOptions {
   double lr = 5e-4;
   double optim_alpha = 0.99;  // RMSprop smoothing
   double optim_eps = 1e-5;
-  double grad_clip = 10.0;    // L2 norm
-  int64_t batch_size = 32;     // episodes per update
+  double grad_clip = 10.0;        // L2 norm
+  int64_t batch_size = 32;        // episodes per update
   int64_t updates_per_batch = 1;  // gradient steps per collected batch of episodes
   // Targets.
   double gamma = 0.99;

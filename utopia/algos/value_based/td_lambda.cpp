@@ -11,11 +11,11 @@ torch::Tensor td_lambda_targets(const torch::Tensor& rewards, const torch::Tenso
   auto ret = torch::zeros_like(target_qs);
   ret.select(1, steps).copy_(target_qs.select(1, steps) * (1 - terminated.sum(1)).clamp_min(0));
   for (int64_t t = steps - 1; t >= 0; --t) {
-    ret.select(1, t).copy_(td_lambda * gamma * ret.select(1, t + 1) +
-                           filled.select(1, t) *
-                               (rewards.select(1, t) + (1 - td_lambda) * gamma *
-                                                           target_qs.select(1, t + 1) *
-                                                           (1 - terminated.select(1, t))));
+    ret.select(1, t).copy_(
+        td_lambda * gamma * ret.select(1, t + 1) +
+        filled.select(1, t) *
+            (rewards.select(1, t) +
+             (1 - td_lambda) * gamma * target_qs.select(1, t + 1) * (1 - terminated.select(1, t))));
   }
   return ret.slice(1, 0, steps);
 }
