@@ -34,6 +34,9 @@ add_library(utopia_envs STATIC
   envs/vector_env.cpp
   envs/mmdp/mmdp.cpp
   envs/tiger_trap/tiger_trap.cpp
+  envs/smacsim/unit_stats.cpp
+  envs/smacsim/maps.cpp
+  envs/smacsim/smacsim.cpp
   envs/wrappers/wrapper.cpp
   envs/wrappers/distractors.cpp
   envs/wrappers/controlled_distractors.cpp
@@ -54,6 +57,7 @@ add_library(utopia_lib STATIC
   utopia/data/episode_buffer.cpp
   utopia/algos/registry.cpp
   utopia/algos/serialize.cpp
+  utopia/algos/scripted/scripted.cpp
   utopia/algos/value_based/qmix_options.cpp
   utopia/algos/value_based/td_lambda.cpp
   utopia/algos/value_based/qmix.cpp

@@ -10,12 +10,16 @@ namespace utopia::envs {
 
 void check_actions(const Env& env, const int64_t* actions) {
   const EnvSpec& spec = env.spec();
-  // Small fixed buffer for the toy envs; big envs check their own way.
   std::vector<uint8_t> avail(static_cast<size_t>(spec.n_agents * spec.n_actions));
   env.write_avail_actions(avail.data());
+  check_actions(env, actions, avail.data());
+}
+
+void check_actions(const Env& env, const int64_t* actions, const uint8_t* avail) {
+  const EnvSpec& spec = env.spec();
   for (int i = 0; i < spec.n_agents; ++i) {
     int64_t a = actions[i];
-    const uint8_t* row = avail.data() + i * spec.n_actions;
+    const uint8_t* row = avail + i * spec.n_actions;
     if (a >= 0 && a < spec.n_actions && row[a]) continue;
     std::string legal;
     for (int j = 0; j < spec.n_actions; ++j)

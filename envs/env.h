@@ -24,6 +24,7 @@ struct EnvSpec {
   std::vector<int> noise_obs_features;      // obs indices added by noise wrappers
   bool reports_win = false;                 // episodes end in a win or not (tiger_trap, SMAC)
   bool reports_end_step = false;  // the step an episode ends at is the task's metric (mmdp)
+  std::vector<std::string> agent_unit_types;  // per agent, for unit-based envs (smacsim)
 };
 
 struct StepResult {
@@ -54,5 +55,7 @@ using EnvMaker = std::function<std::unique_ptr<Env>()>;
 
 // Throws InvalidActionError unless every action is in range and available.
 void check_actions(const Env& env, const int64_t* actions);
+// Same, against an availability table the env already holds (n_agents x n_actions).
+void check_actions(const Env& env, const int64_t* actions, const uint8_t* avail);
 
 }  // namespace utopia::envs

@@ -4,6 +4,7 @@
 #include <stdexcept>
 
 #include "envs/mmdp/mmdp.h"
+#include "envs/smacsim/smacsim.h"
 #include "envs/tiger_trap/tiger_trap.h"
 #include "envs/wrappers/wrapper.h"
 #include "utopia/core/config.h"
@@ -40,6 +41,12 @@ const std::vector<EnvRegistration>& env_registry() {
        [](ConfigReader& c) -> EnvMaker {
          TigerTrapOptions o = parse_tiger_trap_options(c);
          return [o] { return std::make_unique<TigerTrap>(o); };
+       }},
+      {{"smacsim", "SMAC-compatible combat simulator (maps by SMAC's names, key env.map)",
+        smacsim::map_names()},
+       [](ConfigReader& c) -> EnvMaker {
+         smacsim::SmacsimOptions o = smacsim::parse_smacsim_options(c);
+         return [o] { return std::make_unique<smacsim::Smacsim>(o); };
        }},
   };
   return registry;

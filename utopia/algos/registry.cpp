@@ -1,5 +1,6 @@
 #include "utopia/algos/registry.h"
 
+#include "utopia/algos/scripted/scripted.h"
 #include "utopia/algos/value_based/qmix.h"
 #include "utopia/core/config.h"
 
@@ -10,6 +11,8 @@ const std::vector<envs::CatalogEntry>& algorithm_catalog() {
       {"qmix", "QMIX: recurrent agents, monotonic hypernetwork mixer on the state", {}},
       {"vdn", "VDN: recurrent agents, team value = sum of agent values", {}},
       {"iql", "IQL: independent recurrent Q-learners on the team reward", {}},
+      {"heuristic", "scripted: attack the nearest enemy in range (focus fire), medivacs heal", {}},
+      {"random", "scripted: uniform over the available actions", {}},
   };
   return catalog;
 }
@@ -18,6 +21,14 @@ AlgorithmMaker parse_algo_config(ConfigReader& algo_config) {
   std::vector<std::string> names;
   for (const auto& entry : algorithm_catalog()) names.push_back(entry.name);
   std::string name = algo_config.required_choice("name", names);
+  if (name == "random")
+    return [](const envs::EnvSpec& spec, uint64_t seed) -> std::unique_ptr<Algorithm> {
+      return std::make_unique<RandomPolicy>(spec, seed);
+    };
+  if (name == "heuristic")
+    return [](const envs::EnvSpec& spec, uint64_t seed) -> std::unique_ptr<Algorithm> {
+      return std::make_unique<HeuristicPolicy>(spec, seed);
+    };
   QmixOptions options = parse_qmix_options(algo_config, name);
   return [options](const envs::EnvSpec& spec, uint64_t seed) -> std::unique_ptr<Algorithm> {
     return std::make_unique<Qmix>(spec, options, seed);

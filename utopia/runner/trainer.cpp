@@ -183,25 +183,9 @@ TrainResult train(const Experiment& x, const std::string& run_dir, const Trainer
   };
 
   OpenRow row = OpenRow::from_json(st.open_row);
-  data::EpisodeBatch batch;
-  bool stopped = false;
   int64_t saved_at = options.resume ? st.env_steps : -1;
-  while (st.env_steps < x.train.env_steps) {
-    if (stop_requested() || (options.stop_when && options.stop_when(st.env_steps))) {
-      stopped = true;
-      break;
-    }
-    BatchResult result = runner.run(*algorithm, st.env_steps, /*explore=*/true, &batch);
-    st.env_steps += result.env_steps;
-    st.episodes += static_cast<int64_t>(result.episodes.size());
-    for (const auto& e : result.episodes) row.add_episode(e);
-    algorithm->observe(batch);
-    for (const MetricRow& update : algorithm->train(st.env_steps, st.episodes)) {
-      row.add_update(update);
-      ++st.updates;
-    }
-
-    const bool last = st.env_steps >= x.train.env_steps;
+  // After each batch (and once at the end): evaluate, write a row, checkpoint, as due.
+  auto after_batch = [&](bool last) {
     MetricRow out;
     bool write_row = last || st.env_steps >= st.next_log;
     if (last || st.env_steps >= st.next_eval) {
@@ -240,8 +224,29 @@ TrainResult train(const Experiment& x, const std::string& run_dir, const Trainer
       saved_at = st.env_steps;
       advance_past(st.next_checkpoint, x.checkpoint.interval, st.env_steps);
     }
+  };
+
+  data::EpisodeBatch batch;
+  bool stopped = false;
+  while (st.env_steps < x.train.env_steps) {
+    if (stop_requested() || (options.stop_when && options.stop_when(st.env_steps))) {
+      stopped = true;
+      break;
+    }
+    BatchResult result = runner.run(*algorithm, st.env_steps, /*explore=*/true, &batch);
+    st.env_steps += result.env_steps;
+    st.episodes += static_cast<int64_t>(result.episodes.size());
+    for (const auto& e : result.episodes) row.add_episode(e);
+    algorithm->observe(batch);
+    for (const MetricRow& update : algorithm->train(st.env_steps, st.episodes)) {
+      row.add_update(update);
+      ++st.updates;
+    }
+    after_batch(st.env_steps >= x.train.env_steps);
     progress.update(st.env_steps, sps_here(), describe_eval(st.last_eval));
   }
+  // A budget of 0 env steps: evaluation only (scripted policies, untrained baselines).
+  if (!stopped && st.last_eval.is_null()) after_batch(true);
   if (stopped && saved_at != st.env_steps) save();
   progress.finish();
 

@@ -1,0 +1,158 @@
+// smacsim: a simulator of SMAC's micro-management battles with SMAC's interface.
+//
+// Interface (oxwhirl/smac starcraft2.py): n_actions = 6 + n_enemies (0 no-op, 1 stop,
+// 2-5 move N/S/E/W by 2, 6+j attack enemy j, or heal ally j for a medivac); SMAC's
+// availability rules, observation and state layouts and normalisations, shaped
+// reward (scaled so a perfect episode returns about 20), win/defeat/draw/timeout rules.
+//
+// Simulation: continuous 2-D positions on the map's pathable cells; 8 game loops of
+// 1/16 game second per agent step. Each loop: the enemy AI chooses targets, every
+// unit fires (if its target is in range and its cooldown is ready) or moves, all
+// damage of the loop lands at once, overlapping units are pushed apart, shields,
+// zerg health and medivac energy regenerate.
+//
+// The enemy (SC2's built-in AI, approximated): one attack-move toward the allies,
+// then auto-targeting: combat units before medivacs, nearest first, within a scan
+// range of max(5, weapon range); retaliation against an attacker while the current
+// target is out of range; chasing a target while it stays within sight.
+// Allies are passive, as SMAC's "_RL" units: they act only on orders.
+#pragma once
+
+#include <array>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "envs/env.h"
+#include "envs/smacsim/maps.h"
+
+namespace utopia {
+class ConfigReader;
+}
+
+namespace utopia::envs::smacsim {
+
+// SMAC's env options with SMAC's defaults, plus smacsim's own.
+struct SmacsimOptions {
+  std::string map = "3m";
+  int episode_limit = 0;  // 0: the map's
+  bool continuing_episode = false;  // SMAC: a timeout ends the episode as terminal
+  bool obs_all_health = true;
+  bool obs_own_health = true;
+  bool obs_last_action = false;
+  bool obs_timestep_number = false;
+  bool obs_instead_of_state = false;
+  bool state_last_action = true;
+  bool state_timestep_number = false;
+  bool reward_sparse = false;
+  bool reward_only_positive = true;
+  double reward_death_value = 10;
+  double reward_win = 200;
+  double reward_defeat = 0;
+  double reward_negative_scale = 0.5;
+  bool reward_scale = true;
+  double reward_scale_rate = 20;
+  // smacsim: extra game loops (0..n, uniform) added to each weapon cooldown, as SC2's
+  // attack timing varies; the only randomness besides spawn_jitter.
+  int cooldown_jitter_loops = 2;
+  float spawn_jitter = 0.0f;  // uniform +- offset of spawn positions
+};
+
+SmacsimOptions parse_smacsim_options(ConfigReader& config);
+
+struct Unit {
+  UnitType type;
+  const UnitStats* stats;
+  bool ally;
+  int type_index;  // one-hot index on the map's type list, -1 without type bits
+  float x, y;
+  float health, shield, energy;
+  float cooldown;  // game loops until the weapon is ready
+  float loops_since_damage;
+  bool alive;
+  // Current order.
+  enum Order : uint8_t { kIdle, kStop, kMove, kAttack, kHeal, kAttackMove } order;
+  int target;  // index into units(), -1 for none
+  float goal_x, goal_y;
+  int last_attacker;
+};
+
+class Smacsim final : public Env {
+ public:
+  explicit Smacsim(SmacsimOptions options = {});
+
+  const EnvSpec& spec() const override { return spec_; }
+  void reset(uint64_t seed) override;
+  StepResult step(const int64_t* actions) override;
+  void write_obs(float* out) const override;
+  void write_state(float* out) const override;
+  void write_avail_actions(uint8_t* out) const override;
+  int episode_step() const override { return t_; }
+
+  // Inspection (tests, rendering, heuristics).
+  const std::vector<Unit>& units() const { return units_; }  // allies first, then enemies
+  std::vector<Unit>& mutable_units() { return units_; }      // scripted test scenarios
+  int n_agents() const { return n_agents_; }
+  int n_enemies() const { return n_enemies_; }
+  const MapInfo& map() const { return *map_; }
+  double max_reward() const { return max_reward_; }
+  int dead_allies() const;
+  int dead_enemies() const;
+  bool pathable(float x, float y) const;
+  // Advances the simulation by one game loop without new orders (tests).
+  void run_loop();
+  // Recomputes cached availability after tests edit units.
+  void invalidate() { avail_dirty_ = true; }
+
+  int obs_move_feats() const { return 4; }
+  int obs_enemy_feats() const { return enemy_feats_; }
+  int obs_ally_feats() const { return ally_feats_; }
+
+ private:
+  void build_spec();
+  void spawn();
+  void update_avail() const;
+  void enemy_ai(int i);
+  void heal(int i);
+  void act(int i);
+  void fire(int i, int target);
+  void deal_damage(int target, float amount_per_hit, int hits, int attacker);
+  void move_towards(int i, float gx, float gy, float stop_distance);
+  void separate();
+  void regenerate();
+  bool can_move(const Unit& u, int direction) const;
+  float gap(const Unit& a, const Unit& b) const;
+  int game_end_code() const;  // 1 won, -1 lost, 0 draw (both sides empty), 2 running
+  bool only_medivacs_left(bool ally) const;
+  void write_agent_obs(int agent, float* out) const;
+
+  SmacsimOptions options_;
+  const MapInfo* map_;
+  EnvSpec spec_;
+  std::array<bool, kMapSize * kMapSize> pathing_{};
+  int n_agents_ = 0, n_enemies_ = 0, n_actions_ = 0;
+  int enemy_feats_ = 0, ally_feats_ = 0, own_feats_ = 0;
+  int episode_limit_ = 0;
+  bool ally_shields_ = false, enemy_shields_ = false;
+  double max_reward_ = 0;
+
+  std::vector<Unit> units_;
+  std::vector<float> previous_hp_;  // health + shield at the start of the step
+  std::vector<uint8_t> death_counted_;
+  std::vector<int64_t> last_actions_;
+  struct Hit {
+    int target;
+    float per_hit;
+    int hits;
+    int attacker;
+  };
+  std::vector<Hit> hits_;
+  std::vector<float> move_x_, move_y_;
+  mutable std::vector<uint8_t> avail_;
+  mutable bool avail_dirty_ = true;
+  int t_ = 0;
+  bool ended_ = false;
+  std::mt19937_64 rng_;
+};
+
+}  // namespace utopia::envs::smacsim

@@ -1,0 +1,138 @@
+#include "utopia/algos/scripted/scripted.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <fmt/format.h>
+#include <torch/serialize/input-archive.h>
+#include <torch/serialize/output-archive.h>
+
+#include "utopia/algos/serialize.h"
+#include "utopia/core/errors.h"
+
+namespace utopia::algos {
+
+namespace {
+constexpr int64_t kStop = 1, kNorth = 2, kSouth = 3, kEast = 4, kWest = 5, kFirstTarget = 6;
+
+int feature_index(const envs::EnvSpec& spec, const std::string& name) {
+  auto it = std::find(spec.obs_features.begin(), spec.obs_features.end(), name);
+  return it == spec.obs_features.end() ? -1 : static_cast<int>(it - spec.obs_features.begin());
+}
+}  // namespace
+
+ScriptedPolicy::ScriptedPolicy(const envs::EnvSpec& spec, uint64_t seed)
+    : n_agents_(spec.n_agents), n_actions_(spec.n_actions), obs_dim_(spec.obs_dim), rng_(seed) {}
+
+void ScriptedPolicy::save(torch::serialize::OutputArchive& archive) const {
+  write_rng(archive, "rng", rng_);
+}
+
+void ScriptedPolicy::load(torch::serialize::InputArchive& archive) { read_rng(archive, "rng", rng_); }
+
+void RandomPolicy::act(const float* /*obs*/, const uint8_t* avail, int num_envs, int64_t,
+                       bool /*explore*/, std::vector<int64_t>& actions) {
+  const int rows = num_envs * n_agents_;
+  actions.resize(static_cast<size_t>(rows));
+  for (int r = 0; r < rows; ++r) {
+    const uint8_t* legal = avail + static_cast<size_t>(r) * n_actions_;
+    int count = 0;
+    for (int a = 0; a < n_actions_; ++a) count += legal[a];
+    int pick = std::uniform_int_distribution<int>(0, std::max(0, count - 1))(rng_);
+    int64_t choice = 0;
+    for (int a = 0; a < n_actions_; ++a)
+      if (legal[a] && pick-- == 0) {
+        choice = a;
+        break;
+      }
+    actions[static_cast<size_t>(r)] = choice;
+  }
+}
+
+HeuristicPolicy::HeuristicPolicy(const envs::EnvSpec& spec, uint64_t seed) : ScriptedPolicy(spec, seed) {
+  const int n_enemies = spec.n_actions - static_cast<int>(kFirstTarget);
+  for (int j = 0; j < n_enemies; ++j) {
+    RowIndex r;
+    std::string p = fmt::format("enemy{}_", j);
+    r.visible = feature_index(spec, p + "dist");
+    r.dist = r.visible;
+    r.dx = feature_index(spec, p + "dx");
+    r.dy = feature_index(spec, p + "dy");
+    r.health = feature_index(spec, p + "health");
+    if (r.dist < 0 || r.dx < 0 || r.dy < 0)
+      throw ConfigError(fmt::format(
+          "the heuristic policy needs SMAC-layout observations (features enemy{}_dist, _dx, _dy); "
+          "env \"{}\" does not name them.",
+          j, spec.name));
+    enemies_.push_back(r);
+  }
+  for (int k = 0; k + 1 < spec.n_agents; ++k) {
+    RowIndex r;
+    std::string p = fmt::format("ally{}_", k);
+    r.visible = feature_index(spec, p + "visible");
+    r.dist = feature_index(spec, p + "dist");
+    r.dx = feature_index(spec, p + "dx");
+    r.dy = feature_index(spec, p + "dy");
+    r.health = feature_index(spec, p + "health");
+    allies_.push_back(r);
+  }
+  for (int i = 0; i < spec.n_agents; ++i)
+    is_healer_.push_back(i < static_cast<int>(spec.agent_unit_types.size()) &&
+                         spec.agent_unit_types[static_cast<size_t>(i)] == "medivac");
+}
+
+int64_t HeuristicPolicy::choose(int agent, const float* obs, const uint8_t* avail) const {
+  if (avail[kStop] == 0) return 0;  // dead: only the no-op
+  auto move_toward = [&](float dx, float dy) -> int64_t {
+    int64_t primary = std::abs(dx) >= std::abs(dy) ? (dx > 0 ? kEast : kWest) : (dy > 0 ? kNorth : kSouth);
+    int64_t secondary = std::abs(dx) >= std::abs(dy) ? (dy > 0 ? kNorth : kSouth) : (dx > 0 ? kEast : kWest);
+    if (avail[primary]) return primary;
+    if (avail[secondary]) return secondary;
+    return kStop;
+  };
+  if (is_healer_[static_cast<size_t>(agent)]) {
+    // Heal the most damaged ally in range; else follow the nearest ally.
+    int64_t best = -1;
+    float best_health = 1.0f;
+    for (int j = 0; j < n_agents_; ++j) {
+      if (j == agent || !avail[kFirstTarget + j]) continue;
+      int row = j < agent ? j : j - 1;
+      const RowIndex& r = allies_[static_cast<size_t>(row)];
+      float health = r.health >= 0 ? obs[r.health] : 0.5f;
+      if (health < best_health) best_health = health, best = kFirstTarget + j;
+    }
+    if (best >= 0) return best;
+    float nearest = 2.0f, ndx = 0, ndy = 0;
+    for (const RowIndex& r : allies_)
+      if (r.visible >= 0 && obs[r.visible] > 0 && obs[r.dist] < nearest)
+        nearest = obs[r.dist], ndx = obs[r.dx], ndy = obs[r.dy];
+    return nearest < 2.0f && nearest > 0.25f ? move_toward(ndx, ndy) : kStop;
+  }
+  // Attack the nearest enemy in range: with a grouped army the agents pick the same
+  // few targets, which focuses fire (SMAC's heuristic_ai picks the nearest enemy too).
+  int64_t best = -1;
+  float best_dist = 2.0f, vdx = 0, vdy = 0, visible_dist = 2.0f;
+  for (size_t j = 0; j < enemies_.size(); ++j) {
+    const RowIndex& r = enemies_[j];
+    float dist = obs[r.dist];
+    if (dist <= 0) continue;  // not seen
+    if (avail[kFirstTarget + static_cast<int64_t>(j)] && dist < best_dist)
+      best_dist = dist, best = kFirstTarget + static_cast<int64_t>(j);
+    if (dist < visible_dist) visible_dist = dist, vdx = obs[r.dx], vdy = obs[r.dy];
+  }
+  if (best >= 0) return best;
+  // No enemy in range: walk toward the nearest visible one (SMAC's heuristic attack
+  // order walks into range the same way); else wait.
+  if (visible_dist < 2.0f) return move_toward(vdx, vdy);
+  return kStop;
+}
+
+void HeuristicPolicy::act(const float* obs, const uint8_t* avail, int num_envs, int64_t,
+                          bool /*explore*/, std::vector<int64_t>& actions) {
+  actions.resize(static_cast<size_t>(num_envs * n_agents_));
+  for (int r = 0; r < num_envs * n_agents_; ++r)
+    actions[static_cast<size_t>(r)] = choose(r % n_agents_, obs + static_cast<size_t>(r) * obs_dim_,
+                                             avail + static_cast<size_t>(r) * n_actions_);
+}
+
+}  // namespace utopia::algos

@@ -1,0 +1,57 @@
+// Policies that do not learn: `random` (uniform over available actions) and
+// `heuristic` (every agent attacks the nearest enemy in range, which with a grouped
+// army focuses fire, and walks toward the nearest visible enemy otherwise; a medivac
+// heals the most damaged ally in range).
+// Experiment files run them with train.env_steps = 0: evaluation only.
+#pragma once
+
+#include <random>
+#include <string>
+#include <vector>
+
+#include "envs/env.h"
+#include "utopia/algos/algorithm.h"
+
+namespace utopia::algos {
+
+class ScriptedPolicy : public Algorithm {
+ public:
+  void begin_episodes(int /*num_envs*/) override {}
+  void observe(const data::EpisodeBatch& /*batch*/) override {}
+  std::vector<MetricRow> train(int64_t, int64_t) override { return {}; }
+  std::vector<std::string> metric_names() const override { return {}; }
+  void save(torch::serialize::OutputArchive& archive) const override;
+  void load(torch::serialize::InputArchive& archive) override;
+  std::vector<float> parameter_snapshot() const override { return {}; }
+
+ protected:
+  ScriptedPolicy(const envs::EnvSpec& spec, uint64_t seed);
+  int n_agents_, n_actions_, obs_dim_;
+  std::mt19937_64 rng_;
+};
+
+class RandomPolicy final : public ScriptedPolicy {
+ public:
+  RandomPolicy(const envs::EnvSpec& spec, uint64_t seed) : ScriptedPolicy(spec, seed) {}
+  void act(const float* obs, const uint8_t* avail, int num_envs, int64_t env_steps, bool explore,
+           std::vector<int64_t>& actions) override;
+};
+
+// Reads SMAC-layout observations by feature name (enemy{j}_dist, ally{k}_health, ...),
+// so it works on any env that names its features as smacsim does.
+class HeuristicPolicy final : public ScriptedPolicy {
+ public:
+  HeuristicPolicy(const envs::EnvSpec& spec, uint64_t seed);
+  void act(const float* obs, const uint8_t* avail, int num_envs, int64_t env_steps, bool explore,
+           std::vector<int64_t>& actions) override;
+
+ private:
+  int64_t choose(int agent, const float* obs, const uint8_t* avail) const;
+  struct RowIndex {
+    int visible = -1, dist = -1, dx = -1, dy = -1, health = -1;
+  };
+  std::vector<RowIndex> enemies_, allies_;
+  std::vector<bool> is_healer_;
+};
+
+}  // namespace utopia::algos
