@@ -32,6 +32,7 @@ add_library(utopia_envs STATIC
   envs/env.cpp
   envs/registry.cpp
   envs/vector_env.cpp
+  envs/env_benchmark.cpp
   envs/mmdp/mmdp.cpp
   envs/tiger_trap/tiger_trap.cpp
   envs/smacsim/unit_stats.cpp

@@ -259,7 +259,8 @@ void Smacsim::reset(uint64_t seed) {
 }
 
 float Smacsim::gap(const Unit& a, const Unit& b) const {
-  return std::hypot(a.x - b.x, a.y - b.y) - a.stats->radius - b.stats->radius;
+  float dx = a.x - b.x, dy = a.y - b.y;  // not std::hypot: it is several times slower
+  return std::sqrt(dx * dx + dy * dy) - a.stats->radius - b.stats->radius;
 }
 
 bool Smacsim::can_move(const Unit& u, int direction) const {
@@ -342,7 +343,7 @@ void Smacsim::fire(int i, int target) {
   const Unit& t = units_[static_cast<size_t>(target)];
   hits_.push_back({target, per_hit(t), s.attacks, i});
   if (s.splash_radius > 0) {  // colossus: a beam across the target, perpendicular to the shot
-    float dx = t.x - u.x, dy = t.y - u.y, d = std::max(1e-6f, std::hypot(dx, dy));
+    float dx = t.x - u.x, dy = t.y - u.y, d = std::max(1e-6f, std::sqrt(dx * dx + dy * dy));
     float ux = dx / d, uy = dy / d;  // along the shot; the beam runs along (-uy, ux)
     for (int k = 0; k < n; ++k) {
       const Unit& v = units_[static_cast<size_t>(k)];

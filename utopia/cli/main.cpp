@@ -10,7 +10,9 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include "envs/env_benchmark.h"
 #include "envs/registry.h"
+#include "utopia/core/config.h"
 #include "utopia/algos/registry.h"
 #include "utopia/core/errors.h"
 #include "utopia/core/progress.h"
@@ -157,6 +159,40 @@ int cmd_list() {
   return 0;
 }
 
+int cmd_envbench(const std::string& env_name, const std::string& map, int num_envs, int64_t steps,
+                 bool no_obs, bool as_json) {
+  json input = {{"name", env_name}};
+  if (!map.empty()) input["map"] = map;
+  json resolved;
+  ConfigReader reader(input, resolved, "env");
+  envs::EnvMaker maker = envs::parse_env_config(reader);
+  check_unknown_keys(input, resolved, "env");
+  envs::EnvBenchmarkOptions options;
+  options.num_envs = num_envs;
+  options.steps = steps;
+  options.read_obs = !no_obs;
+  envs::EnvBenchmarkResult r = envs::benchmark_env(maker, options);
+  json out = {{"env", env_name},
+              {"map", map.empty() ? json(nullptr) : json(map)},
+              {"num_envs", num_envs},
+              {"read_obs", !no_obs},
+              {"env_steps", r.env_steps},
+              {"episodes", r.episodes},
+              {"seconds", r.seconds},
+              {"env_steps_per_s", r.env_steps_per_s},
+              {"agent_steps_per_s", r.agent_steps_per_s}};
+  if (as_json) {
+    std::printf("%s\n", out.dump().c_str());
+  } else {
+    std::printf("%s%s: %lld env steps (%lld episodes) in %.2f s on one thread%s\n", env_name.c_str(),
+                map.empty() ? "" : (" " + map).c_str(), static_cast<long long>(r.env_steps),
+                static_cast<long long>(r.episodes), r.seconds,
+                no_obs ? " (observations not read)" : " (observations and state read every step)");
+    std::printf("  env steps/s    %.0f\n  agent steps/s  %.0f\n", r.env_steps_per_s, r.agent_steps_per_s);
+  }
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -191,6 +227,22 @@ int main(int argc, char** argv) {
   CLI::App* list =
       app.add_subcommand("list", "environments, wrappers, algorithms, experiment files");
 
+  std::string bench_env = "smacsim", bench_map;
+  int bench_envs = 1;
+  int64_t bench_steps = 1000000;
+  bool bench_no_obs = false, bench_json = false;
+  CLI::App* envbench = app.add_subcommand("envbench", "env-only throughput under a uniform random policy");
+  envbench->add_option("--env", bench_env, "environment name")->capture_default_str();
+  envbench->add_option("--map", bench_map, "map (smacsim)");
+  envbench->add_option("--envs", bench_envs, "env copies stepped in turn")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  envbench->add_option("--steps", bench_steps, "env steps in all")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  envbench->add_flag("--no-obs", bench_no_obs, "do not read observations and state");
+  envbench->add_flag("--json", bench_json, "print one JSON object");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -204,6 +256,8 @@ int main(int argc, char** argv) {
     if (resume->parsed()) return cmd_resume(run_dir, env_steps, quiet);
     if (eval->parsed()) return cmd_eval(run_dir, episodes, which);
     if (list->parsed()) return cmd_list();
+    if (envbench->parsed())
+      return cmd_envbench(bench_env, bench_map, bench_envs, bench_steps, bench_no_obs, bench_json);
   } catch (const UserError& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
     return 2;
