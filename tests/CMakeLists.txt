@@ -9,7 +9,7 @@ target_link_libraries(test_core PRIVATE utopia_core utopia_catch_main)
 utopia_warnings(test_core)
 catch_discover_tests(test_core)
 
-add_executable(test_envs test_env_conformance.cpp test_mmdp.cpp test_tiger_trap.cpp test_wrappers.cpp)
+add_executable(test_envs test_env_conformance.cpp test_mmdp.cpp test_tiger_trap.cpp test_wrappers.cpp test_smacsim.cpp)
 target_link_libraries(test_envs PRIVATE utopia_envs utopia_catch_main)
 utopia_warnings(test_envs)
 catch_discover_tests(test_envs)

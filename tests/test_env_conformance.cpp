@@ -6,6 +6,7 @@
 #include <catch2/catch.hpp>
 
 #include "env_test_util.h"
+#include "envs/smacsim/maps.h"
 #include "envs/vector_env.h"
 #include "utopia/core/errors.h"
 
@@ -26,6 +27,12 @@ std::vector<std::string> all_env_configs() {
     for (const auto& wrappers : wrapper_sets)
       out.push_back(fmt::format(R"({{"name": "{}", "wrappers": {}}})", entry.name, wrappers));
   out.push_back(R"({"name": "mmdp", "goal_reward": 1})");
+  for (const auto& map : envs::smacsim::map_names())
+    out.push_back(fmt::format(R"({{"name": "smacsim", "map": "{}"}})", map));
+  out.push_back(R"({"name": "smacsim", "map": "MMM", "obs_last_action": true,
+                    "obs_timestep_number": true, "state_timestep_number": true})");
+  out.push_back(R"({"name": "smacsim", "map": "2s3z", "obs_instead_of_state": true,
+                    "reward_sparse": true, "continuing_episode": true})");
   return out;
 }
 
@@ -97,8 +104,9 @@ TEST_CASE("every env and wrapper combination honours the env contract", "[envs][
     for (int idx : s.noise_obs_features) REQUIRE((idx >= 0 && idx < s.obs_dim));
 
     // Determinism under a seed, and a different seed gives other noise where there is any.
-    auto a = random_play(maker, 7, 60);
-    auto b = random_play(maker, 7, 60);
+    const int episodes = config.find("smacsim") != std::string::npos ? 6 : 60;
+    auto a = random_play(maker, 7, episodes);
+    auto b = random_play(maker, 7, episodes);
     REQUIRE(a == b);
 
     // The reset contract: reset restores the first observation exactly.

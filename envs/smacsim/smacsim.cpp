@@ -380,7 +380,7 @@ void Smacsim::heal(int i) {
   Unit& u = units_[static_cast<size_t>(i)];
   if (u.target < 0) return;
   Unit& t = units_[static_cast<size_t>(u.target)];
-  if (!t.alive) {
+  if (!t.alive || t.health <= 0) {  // health 0: dies at the end of this loop
     u.target = -1;
     u.order = Unit::kIdle;
     return;
@@ -439,7 +439,7 @@ void Smacsim::enemy_ai(int i) {
     int count = 0;
     for (int k = n_agents_; k < static_cast<int>(units_.size()); ++k) {
       const Unit& v = units_[static_cast<size_t>(k)];
-      if (!v.alive || v.stats->heals) continue;
+      if (!v.alive || v.health <= 0 || v.stats->heals) continue;
       cx += v.x, cy += v.y, ++count;
       float fraction = v.health / v.stats->health;
       if (fraction < best_fraction && gap(u, v) <= u.stats->range + 4.0f) best_fraction = fraction, best = k;

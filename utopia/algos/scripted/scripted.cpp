@@ -22,23 +22,32 @@ int feature_index(const envs::EnvSpec& spec, const std::string& name) {
 }  // namespace
 
 ScriptedPolicy::ScriptedPolicy(const envs::EnvSpec& spec, uint64_t seed)
-    : n_agents_(spec.n_agents), n_actions_(spec.n_actions), obs_dim_(spec.obs_dim), rng_(seed) {}
+    : n_agents_(spec.n_agents),
+      n_actions_(spec.n_actions),
+      obs_dim_(spec.obs_dim),
+      seed_(seed),
+      rng_(seed) {}
 
 void ScriptedPolicy::save(torch::serialize::OutputArchive& archive) const {
   write_rng(archive, "rng", rng_);
+  write_string(archive, "seed", std::to_string(seed_));
 }
 
-void ScriptedPolicy::load(torch::serialize::InputArchive& archive) { read_rng(archive, "rng", rng_); }
+void ScriptedPolicy::load(torch::serialize::InputArchive& archive) {
+  read_rng(archive, "rng", rng_);
+  seed_ = std::stoull(read_string(archive, "seed"));
+}
 
 void RandomPolicy::act(const float* /*obs*/, const uint8_t* avail, int num_envs, int64_t,
-                       bool /*explore*/, std::vector<int64_t>& actions) {
+                       bool explore, std::vector<int64_t>& actions) {
+  std::mt19937_64& rng = explore ? rng_ : eval_rng_;
   const int rows = num_envs * n_agents_;
   actions.resize(static_cast<size_t>(rows));
   for (int r = 0; r < rows; ++r) {
     const uint8_t* legal = avail + static_cast<size_t>(r) * n_actions_;
     int count = 0;
     for (int a = 0; a < n_actions_; ++a) count += legal[a];
-    int pick = std::uniform_int_distribution<int>(0, std::max(0, count - 1))(rng_);
+    int pick = std::uniform_int_distribution<int>(0, std::max(0, count - 1))(rng);
     int64_t choice = 0;
     for (int a = 0; a < n_actions_; ++a)
       if (legal[a] && pick-- == 0) {

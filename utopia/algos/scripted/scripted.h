@@ -27,14 +27,21 @@ class ScriptedPolicy : public Algorithm {
  protected:
   ScriptedPolicy(const envs::EnvSpec& spec, uint64_t seed);
   int n_agents_, n_actions_, obs_dim_;
+  uint64_t seed_;
   std::mt19937_64 rng_;
 };
 
+// Exploring, it draws from its own generator (saved in checkpoints); evaluating, from
+// one restarted at every batch of episodes, so evaluations are reproducible.
 class RandomPolicy final : public ScriptedPolicy {
  public:
   RandomPolicy(const envs::EnvSpec& spec, uint64_t seed) : ScriptedPolicy(spec, seed) {}
+  void begin_episodes(int /*num_envs*/) override { eval_rng_.seed(seed_); }
   void act(const float* obs, const uint8_t* avail, int num_envs, int64_t env_steps, bool explore,
            std::vector<int64_t>& actions) override;
+
+ private:
+  std::mt19937_64 eval_rng_;
 };
 
 // Reads SMAC-layout observations by feature name (enemy{j}_dist, ally{k}_health, ...),
