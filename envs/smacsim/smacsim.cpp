@@ -455,15 +455,24 @@ void Smacsim::enemy_ai(int i) {
     return;
   }
   if (u.order != Unit::kAttackMove && u.order != Unit::kIdle) return;
-  // Keep the current target while it lives and stays in sight; retaliate against an
-  // attacker in range when the target is out of range.
+  // Keep the current target while it lives, stays in sight and is in range; a target
+  // out of range gives way to any unit in range (the attacker first), as SC2's
+  // auto-acquire does, so melee units flow around a blocked target.
   if (u.target >= 0) {
     const Unit& t = units_[static_cast<size_t>(u.target)];
     if (!t.alive || gap(u, t) > u.stats->sight) {
       u.target = -1;
-    } else if (gap(u, t) > u.stats->range && u.last_attacker >= 0 && u.last_attacker != u.target) {
-      const Unit& a = units_[static_cast<size_t>(u.last_attacker)];
-      if (a.alive && can_hit(u, a) && gap(u, a) <= u.stats->range) u.target = u.last_attacker;
+    } else if (gap(u, t) > u.stats->range) {
+      int in_range = -1;
+      if (u.last_attacker >= 0) {
+        const Unit& a = units_[static_cast<size_t>(u.last_attacker)];
+        if (a.alive && can_hit(u, a) && gap(u, a) <= u.stats->range) in_range = u.last_attacker;
+      }
+      for (int k = 0; k < n_agents_ && in_range < 0; ++k) {
+        const Unit& v = units_[static_cast<size_t>(k)];
+        if (v.alive && can_hit(u, v) && gap(u, v) <= u.stats->range) in_range = k;
+      }
+      if (in_range >= 0) u.target = in_range;
     }
     if (u.target >= 0) return;
   }
