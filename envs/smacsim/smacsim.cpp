@@ -76,6 +76,7 @@ Smacsim::Smacsim(SmacsimOptions options) : options_(std::move(options)) {
                 (options_.obs_last_action ? n_actions_ : 0);
   own_feats_ = bits + (options_.obs_own_health ? 1 + (ally_shields_ ? 1 : 0) : 0);
   // SMAC's max_reward: every enemy killed from full health and shield, plus the win.
+  mmm_rules_ = map_->map_type == "MMM";
   max_reward_ = n_enemies_ * options_.reward_death_value + options_.reward_win;
   for (const auto& g : map_->enemies)
     max_reward_ += g.count * (stats_of(g.type).health + stats_of(g.type).shield);
@@ -245,13 +246,20 @@ void Smacsim::spawn() {
 
 void Smacsim::reset(uint64_t seed) {
   rng_.seed(seed);
-  spawn();
+  // The layout is the same every episode unless it is jittered: lay it out once.
+  if (options_.spawn_jitter > 0 || spawn_template_.empty()) {
+    spawn();
+    if (options_.spawn_jitter <= 0) spawn_template_ = units_;
+  } else {
+    units_ = spawn_template_;
+  }
   const size_t n = units_.size();
   previous_hp_.assign(n, 0.0f);
   death_counted_.assign(n, 0);
   last_actions_.assign(static_cast<size_t>(n_agents_), -1);  // SMAC: no last action yet
   move_x_.assign(n, 0.0f);
   move_y_.assign(n, 0.0f);
+  moved_.assign(n, 0);
   avail_.assign(static_cast<size_t>(n_agents_ * n_actions_), 0);
   avail_dirty_ = true;
   t_ = 0;
@@ -495,13 +503,16 @@ void Smacsim::enemy_ai(int i) {
 }
 
 void Smacsim::separate() {
+  // Only pairs with a unit that moved this loop can have come to overlap.
   const int n = static_cast<int>(units_.size());
   for (int i = 0; i < n; ++i) {
     Unit& a = units_[static_cast<size_t>(i)];
     if (!a.alive) continue;
+    const bool a_moved = moved_[static_cast<size_t>(i)] != 0;
     for (int j = i + 1; j < n; ++j) {
       Unit& b = units_[static_cast<size_t>(j)];
-      if (!b.alive || a.stats->is_air != b.stats->is_air) continue;
+      if (!b.alive || (!a_moved && !moved_[static_cast<size_t>(j)]) || a.stats->is_air != b.stats->is_air)
+        continue;
       float dx = b.x - a.x, dy = b.y - a.y;
       float rr = a.stats->radius + b.stats->radius;
       float d2 = dx * dx + dy * dy;
@@ -515,8 +526,8 @@ void Smacsim::separate() {
       float share_b = b_moves ? (a_moves ? 0.5f : 1.0f) : 0.0f;
       float ax = a.x - nx * overlap * share_a, ay = a.y - ny * overlap * share_a;
       float bx = b.x + nx * overlap * share_b, by = b.y + ny * overlap * share_b;
-      if (a.stats->is_air || pathable(ax, ay)) a.x = ax, a.y = ay;
-      if (b.stats->is_air || pathable(bx, by)) b.x = bx, b.y = by;
+      if (share_a > 0 && (a.stats->is_air || pathable(ax, ay))) a.x = ax, a.y = ay;
+      if (share_b > 0 && (b.stats->is_air || pathable(bx, by))) b.x = bx, b.y = by;
     }
   }
 }
@@ -539,6 +550,7 @@ void Smacsim::run_loop() {
   hits_.clear();
   std::fill(move_x_.begin(), move_x_.end(), 0.0f);
   std::fill(move_y_.begin(), move_y_.end(), 0.0f);
+  std::fill(moved_.begin(), moved_.end(), uint8_t{0});
   for (int i = n_agents_; i < n; ++i)
     if (units_[static_cast<size_t>(i)].alive) enemy_ai(i);
   // Decisions see the positions at the start of the loop; then everything lands at once.
@@ -547,6 +559,7 @@ void Smacsim::run_loop() {
   for (int i = 0; i < n; ++i) {
     float mx = move_x_[static_cast<size_t>(i)], my = move_y_[static_cast<size_t>(i)];
     if (mx == 0.0f && my == 0.0f) continue;
+    moved_[static_cast<size_t>(i)] = 1;
     Unit& u = units_[static_cast<size_t>(i)];
     if (u.stats->is_air) {
       u.x = std::clamp(u.x + mx, 0.0f, kMapSize - 1e-3f);
@@ -573,7 +586,7 @@ void Smacsim::run_loop() {
 }
 
 bool Smacsim::only_medivacs_left(bool ally) const {
-  if (map_->map_type != "MMM") return false;
+  if (!mmm_rules_) return false;
   if (ally) {
     for (int i = 0; i < n_agents_; ++i) {
       const Unit& u = units_[static_cast<size_t>(i)];

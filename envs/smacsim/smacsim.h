@@ -134,9 +134,11 @@ class Smacsim final : public Env {
   int enemy_feats_ = 0, ally_feats_ = 0, own_feats_ = 0;
   int episode_limit_ = 0;
   bool ally_shields_ = false, enemy_shields_ = false;
+  bool mmm_rules_ = false;  // SMAC's medivac win/loss rules on MMM maps
   double max_reward_ = 0;
 
   std::vector<Unit> units_;
+  std::vector<Unit> spawn_template_;  // the units at the start of an episode
   std::vector<float> previous_hp_;  // health + shield at the start of the step
   std::vector<uint8_t> death_counted_;
   std::vector<int64_t> last_actions_;
@@ -148,6 +150,7 @@ class Smacsim final : public Env {
   };
   std::vector<Hit> hits_;
   std::vector<float> move_x_, move_y_;
+  std::vector<uint8_t> moved_;  // this loop
   mutable std::vector<uint8_t> avail_;
   mutable bool avail_dirty_ = true;
   int t_ = 0;
