@@ -68,6 +68,7 @@ add_library(utopia_lib STATIC
   utopia/runner/trainer.cpp
   utopia/runner/evaluate.cpp
   utopia/runner/run_dir.cpp
+  utopia/runner/render.cpp
   utopia/runner/stop_signal.cpp)
 target_link_libraries(utopia_lib PUBLIC utopia_envs utopia_modules)
 utopia_warnings(utopia_lib)

@@ -14,11 +14,13 @@ EnvBenchmarkResult benchmark_env(const EnvMaker& make_env, const EnvBenchmarkOpt
   const EnvSpec& s = envs.front()->spec();
   const size_t n = static_cast<size_t>(s.n_agents), a = static_cast<size_t>(s.n_actions);
   std::vector<uint8_t> avail(n * a);
-  std::vector<float> obs(n * static_cast<size_t>(s.obs_dim)), state(static_cast<size_t>(s.state_dim));
+  std::vector<float> obs(n * static_cast<size_t>(s.obs_dim)),
+      state(static_cast<size_t>(s.state_dim));
   std::vector<int64_t> actions(n);
   std::vector<int64_t> episode_of(static_cast<size_t>(o.num_envs), 0);
   uint64_t rng = splitmix64(o.seed);  // a cheap generator: the policy must not dominate
-  for (int i = 0; i < o.num_envs; ++i) envs[static_cast<size_t>(i)]->reset(derive_seed(o.seed, i, 0));
+  for (int i = 0; i < o.num_envs; ++i)
+    envs[static_cast<size_t>(i)]->reset(derive_seed(o.seed, i, 0));
 
   EnvBenchmarkResult r;
   auto start = std::chrono::steady_clock::now();

@@ -10,8 +10,8 @@ namespace utopia::envs {
 
 struct EnvBenchmarkOptions {
   int num_envs = 1;
-  int64_t steps = 1000000;   // env steps in all, summed over copies
-  bool read_obs = true;      // also write observations and state every step
+  int64_t steps = 1000000;  // env steps in all, summed over copies
+  bool read_obs = true;     // also write observations and state every step
   uint64_t seed = 0;
 };
 

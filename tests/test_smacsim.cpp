@@ -36,7 +36,8 @@ std::vector<int64_t> all_stop(const Smacsim& env) {
   std::vector<uint8_t> avail(static_cast<size_t>(env.n_agents() * env.spec().n_actions));
   env.write_avail_actions(avail.data());
   std::vector<int64_t> a(static_cast<size_t>(env.n_agents()));
-  for (int i = 0; i < env.n_agents(); ++i) a[static_cast<size_t>(i)] = avail[static_cast<size_t>(i * env.spec().n_actions)] ? 0 : 1;
+  for (int i = 0; i < env.n_agents(); ++i)
+    a[static_cast<size_t>(i)] = avail[static_cast<size_t>(i * env.spec().n_actions)] ? 0 : 1;
   return a;
 }
 
@@ -49,16 +50,26 @@ TEST_CASE("smacsim: obs, state and action sizes match SMAC on every map", "[envs
     double max_reward;
   };
   const Row table[] = {
-      {"3m", 30, 48, 9, 365},          {"8m", 80, 168, 14, 640},
-      {"25m", 250, 950, 31, 1575},     {"2s3z", 80, 120, 11, 1020},
-      {"3s5z", 128, 216, 14, 1510},    {"1c3s5z", 162, 270, 15, 1870},
-      {"MMM", 160, 290, 16, 1015},     {"MMM2", 176, 322, 18, 1205},
-      {"5m_vs_6m", 55, 98, 12, 530},   {"8m_vs_9m", 85, 179, 15, 695},
-      {"10m_vs_11m", 105, 243, 17, 805}, {"27m_vs_30m", 285, 1170, 36, 1850},
-      {"3s_vs_5z", 48, 68, 11, 1000},  {"2s_vs_1sc", 17, 27, 7, 510},
-      {"2c_vs_64zg", 332, 342, 70, 3080}, {"corridor", 156, 282, 30, 1280},
-      {"6h_vs_8z", 78, 140, 14, 1480}, {"bane_vs_bane", 336, 984, 30, 1260},
-      {"so_many_baneling", 202, 397, 38, 1480}, {"3s5z_vs_3s6z", 136, 230, 15, 1670},
+      {"3m", 30, 48, 9, 365},
+      {"8m", 80, 168, 14, 640},
+      {"25m", 250, 950, 31, 1575},
+      {"2s3z", 80, 120, 11, 1020},
+      {"3s5z", 128, 216, 14, 1510},
+      {"1c3s5z", 162, 270, 15, 1870},
+      {"MMM", 160, 290, 16, 1015},
+      {"MMM2", 176, 322, 18, 1205},
+      {"5m_vs_6m", 55, 98, 12, 530},
+      {"8m_vs_9m", 85, 179, 15, 695},
+      {"10m_vs_11m", 105, 243, 17, 805},
+      {"27m_vs_30m", 285, 1170, 36, 1850},
+      {"3s_vs_5z", 48, 68, 11, 1000},
+      {"2s_vs_1sc", 17, 27, 7, 510},
+      {"2c_vs_64zg", 332, 342, 70, 3080},
+      {"corridor", 156, 282, 30, 1280},
+      {"6h_vs_8z", 78, 140, 14, 1480},
+      {"bane_vs_bane", 336, 984, 30, 1260},
+      {"so_many_baneling", 202, 397, 38, 1480},
+      {"3s5z_vs_3s6z", 136, 230, 15, 1670},
   };
   REQUIRE(map_names().size() == std::size(table));
   for (const Row& row : table) {
@@ -74,7 +85,8 @@ TEST_CASE("smacsim: obs, state and action sizes match SMAC on every map", "[envs
   }
 }
 
-TEST_CASE("smacsim: the shaped reward follows SMAC on damage, kills and the win", "[envs][smacsim]") {
+TEST_CASE("smacsim: the shaped reward follows SMAC on damage, kills and the win",
+          "[envs][smacsim]") {
   Smacsim env = make("3m");
   park_everyone(env);
   auto& u = env.mutable_units();
@@ -131,7 +143,8 @@ TEST_CASE("smacsim: ally losses count only when reward_only_positive is off", "[
   }
 }
 
-TEST_CASE("smacsim: damage rules: shields first, armor, bonus, multiple attacks", "[envs][smacsim]") {
+TEST_CASE("smacsim: damage rules: shields first, armor, bonus, multiple attacks",
+          "[envs][smacsim]") {
   SECTION("stalker vs stalker: 13 + 5 (armored) into the shield") {
     Smacsim env = make("2s3z");
     park_everyone(env);
@@ -221,7 +234,7 @@ TEST_CASE("smacsim: damage rules: shields first, armor, bonus, multiple attacks"
     for (auto& x : a) x = x == 0 ? 0 : 1;
     a[0] = 6 + (lings[0] - env.n_agents());
     env.step(a.data());
-    REQUIRE_FALSE(u[0].alive);                             // the baneling is spent
+    REQUIRE_FALSE(u[0].alive);                              // the baneling is spent
     REQUIRE_FALSE(u[static_cast<size_t>(lings[0])].alive);  // 35 damage kills a zergling
     REQUIRE_FALSE(u[static_cast<size_t>(lings[1])].alive);  // in the area as well
     REQUIRE(u[static_cast<size_t>(lings[2])].alive);
@@ -250,7 +263,8 @@ TEST_CASE("smacsim: a medivac heals 9 hp per second for 1 energy per 3 hp", "[en
   REQUIRE(avail[static_cast<size_t>(medivac * env.spec().n_actions + 6 + 2)] == 1);
 }
 
-TEST_CASE("smacsim: shields regenerate 2 per second after 10 seconds without damage", "[envs][smacsim]") {
+TEST_CASE("smacsim: shields regenerate 2 per second after 10 seconds without damage",
+          "[envs][smacsim]") {
   Smacsim env = make("2s3z", 1000);
   park_everyone(env);
   auto& u = env.mutable_units();
@@ -326,8 +340,8 @@ TEST_CASE("smacsim: observation layout and availability on a worked 3m case", "[
   park_everyone(env);
   auto& u = env.mutable_units();
   u[0].x = 10, u[0].y = 16;
-  u[1].x = 13, u[1].y = 16;   // 3 east of agent 0
-  u[3].x = 14, u[3].y = 20;   // enemy 0: dx 4, dy 4 from agent 0 (dist 5.66)
+  u[1].x = 13, u[1].y = 16;  // 3 east of agent 0
+  u[3].x = 14, u[3].y = 20;  // enemy 0: dx 4, dy 4 from agent 0 (dist 5.66)
   u[3].health = 22.5f;
   u[4].x = 19.5f, u[4].y = 16;  // enemy 1: 9.5 away: unseen
   u[2].health = 0;              // agent 2 dead
@@ -344,29 +358,31 @@ TEST_CASE("smacsim: observation layout and availability on a worked 3m case", "[
   const float* o = obs.data();
   for (int d = 0; d < 4; ++d) REQUIRE(o[d] == 1.0f);  // open strip around (10, 16)
   const float dist = std::sqrt(32.0f);
-  REQUIRE(o[4] == 1.0f);                          // enemy 0 attackable
+  REQUIRE(o[4] == 1.0f);  // enemy 0 attackable
   REQUIRE(o[5] == Approx(dist / 9));
   REQUIRE(o[6] == Approx(4.0f / 9));
   REQUIRE(o[7] == Approx(4.0f / 9));
-  REQUIRE(o[8] == Approx(0.5f));                  // health
+  REQUIRE(o[8] == Approx(0.5f));                       // health
   for (int k = 9; k < 14; ++k) REQUIRE(o[k] == 0.0f);  // enemy 1 unseen
-  REQUIRE(o[19] == 1.0f);                         // ally row 0 = agent 1: visible
+  REQUIRE(o[19] == 1.0f);                              // ally row 0 = agent 1: visible
   REQUIRE(o[20] == Approx(3.0f / 9));
   REQUIRE(o[21] == Approx(3.0f / 9));
   REQUIRE(o[23] == Approx(1.0f));
   for (int k = 24; k < 29; ++k) REQUIRE(o[k] == 0.0f);  // agent 2 dead
-  REQUIRE(o[29] == Approx(1.0f));                 // own health
-  for (int k = 60; k < 90; ++k) REQUIRE(obs[static_cast<size_t>(k)] == 0.0f);  // dead agent sees nothing
-  REQUIRE(avail[18] == 1);                        // dead agent: no-op only
+  REQUIRE(o[29] == Approx(1.0f));                       // own health
+  for (int k = 60; k < 90; ++k)
+    REQUIRE(obs[static_cast<size_t>(k)] == 0.0f);  // dead agent sees nothing
+  REQUIRE(avail[18] == 1);                         // dead agent: no-op only
   for (int k = 19; k < 27; ++k) REQUIRE(avail[static_cast<size_t>(k)] == 0);
   std::vector<float> state(48);
   env.write_state(state.data());
   REQUIRE(state[0] == Approx(1.0f));
   REQUIRE(state[2] == Approx((10.0f - 16.0f) / 32.0f));
-  REQUIRE(state[12] == Approx(0.5f));             // enemy 0 health
+  REQUIRE(state[12] == Approx(0.5f));  // enemy 0 health
   REQUIRE(state[13] == Approx((14.0f - 16.0f) / 32.0f));
   REQUIRE(state[14] == Approx((20.0f - 16.0f) / 32.0f));
-  for (int k = 21; k < 48; ++k) REQUIRE(state[static_cast<size_t>(k)] == 0.0f);  // no last actions yet
+  for (int k = 21; k < 48; ++k)
+    REQUIRE(state[static_cast<size_t>(k)] == 0.0f);  // no last actions yet
   std::vector<int64_t> a = {6, 1, 0};
   env.step(a.data());
   env.write_state(state.data());
@@ -375,4 +391,30 @@ TEST_CASE("smacsim: observation layout and availability on a worked 3m case", "[
   REQUIRE(state[21 + 18 + 0] == 1.0f);  // agent 2: no-op
   std::vector<int64_t> bad = {0, 1, 0};
   REQUIRE_THROWS_WITH(env.step(bad.data()), Catch::Contains("agent 0"));
+}
+
+TEST_CASE(
+    "smacsim heuristic_ai: SMAC's scripted agents attack the nearest enemy, walking into range",
+    "[envs][smacsim]") {
+  SmacsimOptions o;
+  o.cooldown_jitter_loops = 0;
+  o.heuristic_ai = true;
+  Smacsim env(o);
+  park_everyone(env);
+  auto& u = env.mutable_units();
+  u[0].x = 10, u[0].y = 16;
+  u[4].x = 20, u[4].y = 16;  // enemy 1: nearest to agent 0, 10 away (out of attack range)
+  u[3].x = 21, u[3].y = 17;
+  env.invalidate();
+  std::vector<int64_t> ignored = all_stop(env);  // the env plays its own policy
+  env.step(ignored.data());
+  REQUIRE(u[0].order == Unit::kAttack);
+  REQUIRE(u[0].target == 4);
+  REQUIRE(u[0].x == Approx(10.0f + 2.25f * 0.5f));  // walked a full step toward it
+  std::vector<float> state(48);
+  env.write_state(state.data());
+  REQUIRE(state[21 + 6 + 1] == 1.0f);  // recorded as "attack enemy 1"
+  for (int t = 0; t < 4; ++t) env.step(ignored.data());
+  REQUIRE(u[4].health < 45.0f);  // in range now, and firing
+  REQUIRE(u[0].target == 4);     // the target sticks while it lives
 }

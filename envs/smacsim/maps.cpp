@@ -14,9 +14,9 @@ const std::vector<CellRect> kOpen = {{0, 32, 0, 32}};
 const std::vector<CellRect> kCorridor = {{2, 12, 2, 12},   {12, 14, 12, 14}, {14, 16, 14, 26},
                                          {16, 18, 14, 28}, {18, 22, 12, 30}, {22, 24, 14, 30},
                                          {24, 26, 16, 30}, {26, 28, 18, 30}, {28, 30, 20, 30}};
-const std::vector<CellRect> kSoManyBaneling = {{2, 4, 2, 8},     {4, 8, 2, 12},   {8, 12, 4, 16},
-                                               {12, 16, 8, 20},  {16, 18, 10, 20}, {18, 22, 14, 26},
-                                               {22, 24, 16, 30}, {24, 28, 20, 30}, {28, 30, 22, 30}};
+const std::vector<CellRect> kSoManyBaneling = {
+    {2, 4, 2, 8},     {4, 8, 2, 12},    {8, 12, 4, 16},   {12, 16, 8, 20}, {16, 18, 10, 20},
+    {18, 22, 14, 26}, {22, 24, 16, 30}, {24, 28, 20, 30}, {28, 30, 22, 30}};
 const std::vector<CellRect> kRavine = {{6, 8, 4, 28},   {8, 10, 2, 30},   {10, 12, 0, 32},
                                        {12, 14, 0, 4},  {12, 14, 28, 32}, {14, 16, 0, 32},
                                        {16, 18, 2, 30}, {18, 20, 8, 24}};
@@ -56,8 +56,8 @@ std::vector<SpawnGroup> at_enemy_point(std::vector<std::pair<UnitType, int>> ros
 }
 
 MapInfo marines(const std::string& name, int allies, int enemies, int limit) {
-  return strip_map(name, at_ally_point({{U::kMarine, allies}}), at_enemy_point({{U::kMarine, enemies}}),
-                   limit, Race::kTerran, 0, "marines");
+  return strip_map(name, at_ally_point({{U::kMarine, allies}}),
+                   at_enemy_point({{U::kMarine, enemies}}), limit, Race::kTerran, 0, "marines");
 }
 
 MapInfo stalkers_zealots(const std::string& name, int s, int z, int es, int ez, int limit) {
@@ -68,9 +68,10 @@ MapInfo stalkers_zealots(const std::string& name, int s, int z, int es, int ez, 
 
 MapInfo mmm(const std::string& name, int marauders, int marines_, int e_marauders, int e_marines,
             int limit) {
-  return strip_map(name, at_ally_point({{U::kMedivac, 1}, {U::kMarauder, marauders}, {U::kMarine, marines_}}),
-                   at_enemy_point({{U::kMedivac, 1}, {U::kMarauder, e_marauders}, {U::kMarine, e_marines}}),
-                   limit, Race::kTerran, 3, "MMM");
+  return strip_map(
+      name, at_ally_point({{U::kMedivac, 1}, {U::kMarauder, marauders}, {U::kMarine, marines_}}),
+      at_enemy_point({{U::kMedivac, 1}, {U::kMarauder, e_marauders}, {U::kMarine, e_marines}}),
+      limit, Race::kTerran, 3, "MMM");
 }
 
 MapInfo special(std::string name, std::vector<SpawnGroup> allies, std::vector<SpawnGroup> enemies,
@@ -112,23 +113,23 @@ std::vector<MapInfo> build_maps() {
       special("3s_vs_5z", at_ally_point({{U::kStalker, 3}}), at_enemy_point({{U::kZealot, 5}}), 250,
               Race::kProtoss, Race::kProtoss, 0, "stalkers", kOpen, EnemyOrder::kAttackMove, 9, 16),
       special("2s_vs_1sc", {{U::kStalker, 1, 11.12f, 10.34f}, {U::kStalker, 1, 16.98f, 10.37f}},
-              {{U::kSpineCrawler, 1, 13.92f, 20.04f}}, 300, Race::kProtoss, Race::kZerg, 0, "stalkers",
-              kArena2s, EnemyOrder::kHold, 13.92f, 20.04f),
+              {{U::kSpineCrawler, 1, 13.92f, 20.04f}}, 300, Race::kProtoss, Race::kZerg, 0,
+              "stalkers", kArena2s, EnemyOrder::kHold, 13.92f, 20.04f),
       special("2c_vs_64zg", {{U::kColossus, 2, 16, 16}}, {{U::kZergling, 64, 16, 9}}, 400,
-              Race::kProtoss, Race::kZerg, 0, "colossus", kRavine, EnemyOrder::kAttackAlliedGroup, 16,
-              16),
-      special("corridor", {{U::kZealot, 6, 19.04f, 19.12f}}, {{U::kZergling, 24, 27.91f, 28.24f}}, 400,
-              Race::kProtoss, Race::kZerg, 0, "zealots", kCorridor, EnemyOrder::kAttackMove, 4.47f,
-              4.33f),
-      special("6h_vs_8z", {{U::kHydralisk, 6, 14.60f, 9.49f}}, {{U::kZealot, 8, 14.41f, 16.76f}}, 150,
-              Race::kZerg, Race::kProtoss, 0, "hydralisks", kArena6h, EnemyOrder::kAttackMove, 14.60f,
-              9.49f),
-      special("bane_vs_bane", {{U::kBaneling, 4, 16, 8}, {U::kZergling, 20, 16, 11}},
-              {{U::kBaneling, 4, 16, 24}, {U::kZergling, 20, 16, 21}}, 200, Race::kZerg, Race::kZerg, 2,
-              "bane", kOctagon, EnemyOrder::kAttackMove, 16, 8),
-      special("so_many_baneling", {{U::kZealot, 7, 11.47f, 12.02f}}, {{U::kBaneling, 32, 27.91f, 28.24f}},
-              100, Race::kProtoss, Race::kZerg, 0, "zealots", kSoManyBaneling, EnemyOrder::kAttackMove,
+              Race::kProtoss, Race::kZerg, 0, "colossus", kRavine, EnemyOrder::kAttackAlliedGroup,
+              16, 16),
+      special("corridor", {{U::kZealot, 6, 19.04f, 19.12f}}, {{U::kZergling, 24, 27.91f, 28.24f}},
+              400, Race::kProtoss, Race::kZerg, 0, "zealots", kCorridor, EnemyOrder::kAttackMove,
               4.47f, 4.33f),
+      special("6h_vs_8z", {{U::kHydralisk, 6, 14.60f, 9.49f}}, {{U::kZealot, 8, 14.41f, 16.76f}},
+              150, Race::kZerg, Race::kProtoss, 0, "hydralisks", kArena6h, EnemyOrder::kAttackMove,
+              14.60f, 9.49f),
+      special("bane_vs_bane", {{U::kBaneling, 4, 16, 8}, {U::kZergling, 20, 16, 11}},
+              {{U::kBaneling, 4, 16, 24}, {U::kZergling, 20, 16, 21}}, 200, Race::kZerg,
+              Race::kZerg, 2, "bane", kOctagon, EnemyOrder::kAttackMove, 16, 8),
+      special("so_many_baneling", {{U::kZealot, 7, 11.47f, 12.02f}},
+              {{U::kBaneling, 32, 27.91f, 28.24f}}, 100, Race::kProtoss, Race::kZerg, 0, "zealots",
+              kSoManyBaneling, EnemyOrder::kAttackMove, 4.47f, 4.33f),
   };
   return maps;
 }

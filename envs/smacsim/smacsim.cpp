@@ -14,9 +14,9 @@ namespace {
 
 constexpr int kNoop = 0, kStopAction = 1, kNorth = 2, kSouth = 3, kEast = 4, kWest = 5;
 constexpr int kActionsNoAttack = 6;
-constexpr float kMoveAmount = 2.0f;   // SMAC move_amount
-constexpr float kShootRange = 6.0f;   // SMAC unit_shoot_range: attack availability
-constexpr float kSightRange = 9.0f;   // SMAC unit_sight_range: observation
+constexpr float kMoveAmount = 2.0f;    // SMAC move_amount
+constexpr float kShootRange = 6.0f;    // SMAC unit_shoot_range: attack availability
+constexpr float kSightRange = 9.0f;    // SMAC unit_sight_range: observation
 constexpr float kMinScanRange = 5.0f;  // enemy auto-acquire range (edge to edge)
 constexpr float kColossusBeamHalfWidth = 0.3f;
 constexpr float kMinDamage = 0.5f;  // SC2: armor never lowers a hit below 0.5
@@ -56,7 +56,10 @@ SmacsimOptions parse_smacsim_options(ConfigReader& c) {
   o.reward_negative_scale = c.real("reward_negative_scale", o.reward_negative_scale, 0.0);
   o.reward_scale = c.flag("reward_scale", o.reward_scale);
   o.reward_scale_rate = c.real("reward_scale_rate", o.reward_scale_rate, 1e-6);
-  o.cooldown_jitter_loops = static_cast<int>(c.integer("cooldown_jitter_loops", o.cooldown_jitter_loops, 0, 16));
+  o.heuristic_ai = c.flag("heuristic_ai", o.heuristic_ai);
+  o.heuristic_rest = c.flag("heuristic_rest", o.heuristic_rest);
+  o.cooldown_jitter_loops =
+      static_cast<int>(c.integer("cooldown_jitter_loops", o.cooldown_jitter_loops, 0, 16));
   o.spawn_jitter = static_cast<float>(c.real("spawn_jitter", o.spawn_jitter, 0.0, 4.0));
   return o;
 }
@@ -140,7 +143,8 @@ void Smacsim::build_spec() {
     }
     if (options_.state_last_action)
       for (int i = 0; i < n_agents_; ++i)
-        for (int a = 0; a < n_actions_; ++a) s.push_back(fmt::format("agent{}_last_action{}", i, a));
+        for (int a = 0; a < n_actions_; ++a)
+          s.push_back(fmt::format("agent{}_last_action{}", i, a));
     if (options_.state_timestep_number) s.push_back("timestep");
   }
   spec_.state_dim = static_cast<int>(s.size());
@@ -185,14 +189,16 @@ void Smacsim::spawn() {
         int col = k % width, row = k / width;
         float x = px + (static_cast<float>(col) - 0.5f * static_cast<float>(width - 1)) * spacing *
                            (ally ? -1.0f : 1.0f);
-        float y = py + (static_cast<float>(row) - 0.5f * static_cast<float>((n - 1) / width)) * spacing;
+        float y =
+            py + (static_cast<float>(row) - 0.5f * static_cast<float>((n - 1) / width)) * spacing;
         if (options_.spawn_jitter > 0) x += jitter(rng_), y += jitter(rng_);
         if (!s.is_air && !pathable(x, y)) {  // pull onto the nearest pathable cell
           float best = 1e9f, bx = px, by = py;
           for (int cx = 0; cx < kMapSize; ++cx)
             for (int cy = 0; cy < kMapSize; ++cy) {
               if (!pathing_[static_cast<size_t>(cx * kMapSize + cy)]) continue;
-              float ux = std::clamp(x, cx + 0.05f, cx + 0.95f), uy = std::clamp(y, cy + 0.05f, cy + 0.95f);
+              float ux = std::clamp(x, cx + 0.05f, cx + 0.95f),
+                    uy = std::clamp(y, cy + 0.05f, cy + 0.95f);
               float d = (ux - x) * (ux - x) + (uy - y) * (uy - y);
               if (d < best) best = d, bx = ux, by = uy;
             }
@@ -202,7 +208,8 @@ void Smacsim::spawn() {
         u.type = roster[static_cast<size_t>(k)];
         u.stats = &s;
         u.ally = ally;
-        u.type_index = map_->unit_type_bits > 0 ? unit_type_index(map_->map_type, u.type, ally) : -1;
+        u.type_index =
+            map_->unit_type_bits > 0 ? unit_type_index(map_->map_type, u.type, ally) : -1;
         u.x = x;
         u.y = y;
         u.health = s.health;
@@ -226,14 +233,21 @@ void Smacsim::spawn() {
     return a.y < b.y;
   });
   place_group(map_->enemies, false);
+  // A group order to a far point keeps the group's shape (SC2's "magic box"): each
+  // unit heads for the point plus its offset from the group's centre.
+  float centre_x = 0, centre_y = 0;
+  for (int i = n_agents_; i < static_cast<int>(units_.size()); ++i)
+    centre_x += units_[static_cast<size_t>(i)].x, centre_y += units_[static_cast<size_t>(i)].y;
+  centre_x /= static_cast<float>(n_enemies_);
+  centre_y /= static_cast<float>(n_enemies_);
   for (int i = n_agents_; i < static_cast<int>(units_.size()); ++i) {
     Unit& e = units_[static_cast<size_t>(i)];
     switch (map_->enemy_order) {
       case EnemyOrder::kAttackMove:
       case EnemyOrder::kAttackAlliedGroup:
         e.order = Unit::kAttackMove;
-        e.goal_x = map_->attack_x;
-        e.goal_y = map_->attack_y;
+        e.goal_x = map_->attack_x + (e.x - centre_x);
+        e.goal_y = map_->attack_y + (e.y - centre_y);
         break;
       case EnemyOrder::kHold:  // a static defence: fires at whatever enters its range
         e.order = Unit::kAttackMove;
@@ -257,6 +271,7 @@ void Smacsim::reset(uint64_t seed) {
   previous_hp_.assign(n, 0.0f);
   death_counted_.assign(n, 0);
   last_actions_.assign(static_cast<size_t>(n_agents_), -1);  // SMAC: no last action yet
+  heuristic_targets_.assign(static_cast<size_t>(n_agents_), -1);
   move_x_.assign(n, 0.0f);
   move_y_.assign(n, 0.0f);
   moved_.assign(n, 0);
@@ -397,8 +412,8 @@ void Smacsim::heal(int i) {
     move_towards(i, t.x, t.y, u.stats->radius + t.stats->radius + u.stats->range * 0.9f);
     return;
   }
-  float amount = std::min({kHealPerSecond * kLoopSeconds, t.stats->health - t.health,
-                           u.energy * kHealthPerEnergy});
+  float amount = std::min(
+      {kHealPerSecond * kLoopSeconds, t.stats->health - t.health, u.energy * kHealthPerEnergy});
   if (amount <= 0) return;
   t.health += amount;
   u.energy -= amount / kHealthPerEnergy;
@@ -450,7 +465,8 @@ void Smacsim::enemy_ai(int i) {
       if (!v.alive || v.health <= 0 || v.stats->heals) continue;
       cx += v.x, cy += v.y, ++count;
       float fraction = v.health / v.stats->health;
-      if (fraction < best_fraction && gap(u, v) <= u.stats->range + 4.0f) best_fraction = fraction, best = k;
+      if (fraction < best_fraction && gap(u, v) <= u.stats->range + 4.0f)
+        best_fraction = fraction, best = k;
     }
     if (best >= 0) {
       u.order = Unit::kHeal;
@@ -511,7 +527,8 @@ void Smacsim::separate() {
     const bool a_moved = moved_[static_cast<size_t>(i)] != 0;
     for (int j = i + 1; j < n; ++j) {
       Unit& b = units_[static_cast<size_t>(j)];
-      if (!b.alive || (!a_moved && !moved_[static_cast<size_t>(j)]) || a.stats->is_air != b.stats->is_air)
+      if (!b.alive || (!a_moved && !moved_[static_cast<size_t>(j)]) ||
+          a.stats->is_air != b.stats->is_air)
         continue;
       float dx = b.x - a.x, dy = b.y - a.y;
       float rr = a.stats->radius + b.stats->radius;
@@ -613,6 +630,56 @@ int Smacsim::game_end_code() const {
   return 2;
 }
 
+int64_t Smacsim::heuristic_order(int agent) {
+  Unit& u = units_[static_cast<size_t>(agent)];
+  int& target = heuristic_targets_[static_cast<size_t>(agent)];
+  auto distance = [&](const Unit& v) {
+    return std::sqrt((v.x - u.x) * (v.x - u.x) + (v.y - u.y) * (v.y - u.y));
+  };
+  if (u.stats->heals) {
+    bool keep = target >= 0 && units_[static_cast<size_t>(target)].alive &&
+                units_[static_cast<size_t>(target)].health <
+                    units_[static_cast<size_t>(target)].stats->health;
+    if (!keep) {
+      target = -1;
+      float best = 1e9f;
+      for (int k = 0; k < n_agents_; ++k) {
+        const Unit& v = units_[static_cast<size_t>(k)];
+        if (v.stats->heals || !v.alive || v.health >= v.stats->health) continue;
+        if (distance(v) < best) best = distance(v), target = k;
+      }
+    }
+    if (target < 0) return kNoop;  // SMAC issues no command
+  } else {
+    if (target < 0 || !units_[static_cast<size_t>(target)].alive) {
+      target = -1;
+      float best = 1e9f;
+      for (int k = n_agents_; k < static_cast<int>(units_.size()); ++k) {
+        const Unit& v = units_[static_cast<size_t>(k)];
+        if (!v.alive || (u.type == UnitType::kMarauder && v.stats->heals)) continue;
+        if (distance(v) < best) best = distance(v), target = k;
+      }
+    }
+    if (target < 0) return kNoop;
+  }
+  const Unit& t = units_[static_cast<size_t>(target)];
+  const int64_t action = kActionsNoAttack + (u.stats->heals ? target : target - n_agents_);
+  if (options_.heuristic_rest && !avail_[static_cast<size_t>(agent * n_actions_ + action)]) {
+    float dx = t.x - u.x, dy = t.y - u.y;
+    u.order = Unit::kMove;
+    u.goal_x = u.x, u.goal_y = u.y;
+    if (std::abs(dx) > std::abs(dy)) {
+      u.goal_x += dx > 0 ? kMoveAmount : -kMoveAmount;
+      return dx > 0 ? kEast : kWest;
+    }
+    u.goal_y += dy > 0 ? kMoveAmount : -kMoveAmount;
+    return dy > 0 ? kNorth : kSouth;
+  }
+  u.order = u.stats->heals ? Unit::kHeal : Unit::kAttack;
+  u.target = target;
+  return action;
+}
+
 StepResult Smacsim::step(const int64_t* actions) {
   if (ended_) throw std::logic_error("smacsim: step() after the episode ended; call reset()");
   update_avail();
@@ -621,6 +688,10 @@ StepResult Smacsim::step(const int64_t* actions) {
     last_actions_[static_cast<size_t>(i)] = actions[i];
     Unit& u = units_[static_cast<size_t>(i)];
     if (!u.alive) continue;
+    if (options_.heuristic_ai) {  // SMAC: the given actions are ignored
+      last_actions_[static_cast<size_t>(i)] = heuristic_order(i);
+      continue;
+    }
     int64_t a = actions[i];
     if (a == kStopAction) {
       u.order = Unit::kStop;
@@ -749,7 +820,8 @@ void Smacsim::write_agent_obs(int agent, float* out) const {
 
 void Smacsim::write_obs(float* out) const {
   update_avail();
-  for (int i = 0; i < n_agents_; ++i) write_agent_obs(i, out + static_cast<size_t>(i * spec_.obs_dim));
+  for (int i = 0; i < n_agents_; ++i)
+    write_agent_obs(i, out + static_cast<size_t>(i * spec_.obs_dim));
 }
 
 void Smacsim::write_state(float* out) const {
@@ -787,9 +859,11 @@ void Smacsim::write_state(float* out) const {
   }
   if (options_.state_last_action) {
     for (int i = 0; i < n_agents_; ++i, p += n_actions_)
-      if (last_actions_[static_cast<size_t>(i)] >= 0) p[last_actions_[static_cast<size_t>(i)]] = 1.0f;
+      if (last_actions_[static_cast<size_t>(i)] >= 0)
+        p[last_actions_[static_cast<size_t>(i)]] = 1.0f;
   }
-  if (options_.state_timestep_number) *p = static_cast<float>(t_) / static_cast<float>(episode_limit_);
+  if (options_.state_timestep_number)
+    *p = static_cast<float>(t_) / static_cast<float>(episode_limit_);
 }
 
 int Smacsim::dead_allies() const {

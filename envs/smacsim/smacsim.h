@@ -35,7 +35,7 @@ namespace utopia::envs::smacsim {
 // SMAC's env options with SMAC's defaults, plus smacsim's own.
 struct SmacsimOptions {
   std::string map = "3m";
-  int episode_limit = 0;  // 0: the map's
+  int episode_limit = 0;            // 0: the map's
   bool continuing_episode = false;  // SMAC: a timeout ends the episode as terminal
   bool obs_all_health = true;
   bool obs_own_health = true;
@@ -52,6 +52,12 @@ struct SmacsimOptions {
   double reward_negative_scale = 0.5;
   bool reward_scale = true;
   double reward_scale_rate = 20;
+  // SMAC's heuristic_ai: the env ignores the agents' actions and plays SMAC's scripted
+  // policy with SC2 attack orders (each agent keeps attacking the enemy that was nearest
+  // when it chose, walking into range; a medivac heals the nearest damaged ally);
+  // heuristic_rest: where the attack is not an available action, move toward the target.
+  bool heuristic_ai = false;
+  bool heuristic_rest = false;
   // smacsim: extra game loops (0..n, uniform) added to each weapon cooldown, as SC2's
   // attack timing varies; the only randomness besides spawn_jitter.
   int cooldown_jitter_loops = 2;
@@ -125,6 +131,7 @@ class Smacsim final : public Env {
   int game_end_code() const;  // 1 won, -1 lost, 0 draw (both sides empty), 2 running
   bool only_medivacs_left(bool ally) const;
   void write_agent_obs(int agent, float* out) const;
+  int64_t heuristic_order(int agent);  // sets the agent's order; returns SMAC's action number
 
   SmacsimOptions options_;
   const MapInfo* map_;
@@ -139,9 +146,10 @@ class Smacsim final : public Env {
 
   std::vector<Unit> units_;
   std::vector<Unit> spawn_template_;  // the units at the start of an episode
-  std::vector<float> previous_hp_;  // health + shield at the start of the step
+  std::vector<float> previous_hp_;    // health + shield at the start of the step
   std::vector<uint8_t> death_counted_;
   std::vector<int64_t> last_actions_;
+  std::vector<int> heuristic_targets_;  // heuristic_ai: unit index per agent, -1 for none
   struct Hit {
     int target;
     float per_hit;

@@ -38,19 +38,19 @@ struct UnitStats {
   const char* name;
   Race race;
   float health;
-  float shield;        // Protoss only; regenerates 2/s after 10 s without damage
+  float shield;  // Protoss only; regenerates 2/s after 10 s without damage
   float armor;
   float damage;        // per attack
   float bonus_damage;  // added against `bonus_against`
   uint8_t bonus_against;
-  int attacks;          // hits per volley (zealot 2, colossus 2)
+  int attacks;           // hits per volley (zealot 2, colossus 2)
   float cooldown_loops;  // game loops between volleys (0 for units without a weapon)
   float range;           // weapon (or heal) range, edge to edge
   float speed;           // distance per game second
   float radius;
   float sight;
   uint8_t attributes;
-  float hp_regen;       // per game second (zerg)
+  float hp_regen;            // per game second (zerg)
   float max_cooldown_loops;  // SMAC's normalisation of the cooldown in the state
   bool is_air;
   bool heals;           // medivac

@@ -12,14 +12,15 @@
 
 #include "envs/env_benchmark.h"
 #include "envs/registry.h"
-#include "utopia/core/config.h"
 #include "utopia/algos/registry.h"
+#include "utopia/core/config.h"
 #include "utopia/core/errors.h"
 #include "utopia/core/progress.h"
 #include "utopia/core/rng.h"
 #include "utopia/runner/checkpoint.h"
 #include "utopia/runner/evaluate.h"
 #include "utopia/runner/experiment.h"
+#include "utopia/runner/render.h"
 #include "utopia/runner/run_dir.h"
 #include "utopia/runner/stop_signal.h"
 #include "utopia/runner/trainer.h"
@@ -184,12 +185,38 @@ int cmd_envbench(const std::string& env_name, const std::string& map, int num_en
   if (as_json) {
     std::printf("%s\n", out.dump().c_str());
   } else {
-    std::printf("%s%s: %lld env steps (%lld episodes) in %.2f s on one thread%s\n", env_name.c_str(),
-                map.empty() ? "" : (" " + map).c_str(), static_cast<long long>(r.env_steps),
-                static_cast<long long>(r.episodes), r.seconds,
+    std::printf("%s%s: %lld env steps (%lld episodes) in %.2f s on one thread%s\n",
+                env_name.c_str(), map.empty() ? "" : (" " + map).c_str(),
+                static_cast<long long>(r.env_steps), static_cast<long long>(r.episodes), r.seconds,
                 no_obs ? " (observations not read)" : " (observations and state read every step)");
-    std::printf("  env steps/s    %.0f\n  agent steps/s  %.0f\n", r.env_steps_per_s, r.agent_steps_per_s);
+    std::printf("  env steps/s    %.0f\n  agent steps/s  %.0f\n", r.env_steps_per_s,
+                r.agent_steps_per_s);
   }
+  return 0;
+}
+
+int cmd_render(const std::string& map, const std::string& policy, const std::string& out_path,
+               uint64_t seed, int still_frame) {
+  runner::RenderOptions options;
+  options.map = map;
+  options.seed = seed;
+  options.still_frame = still_frame;
+  std::unique_ptr<algos::Algorithm> algorithm;
+  envs::EnvMaker maker;
+  if (policy == "heuristic" || policy == "random") {
+    json input = {{"env", {{"name", "smacsim"}, {"map", map}}}, {"algo", {{"name", policy}}}};
+    runner::Experiment x = runner::parse_experiment(input, "render");
+    maker = x.make_env;
+    algorithm = x.make_algorithm(maker()->spec(), seed);
+  } else {  // a run directory: its env (map included) and its latest checkpoint
+    runner::Experiment x = experiment_of_run(policy);
+    maker = x.make_env;
+    algorithm = x.make_algorithm(maker()->spec(), 0);
+    runner::load_algorithm(runner::resolve_checkpoint(policy, "latest"), *algorithm);
+  }
+  runner::RenderResult r = runner::render_episode(*algorithm, maker, options, out_path);
+  std::printf("wrote %s: %d steps, return %.2f, %s\n", out_path.c_str(), r.steps, r.episode_return,
+              r.won ? "won" : "not won");
   return 0;
 }
 
@@ -231,7 +258,8 @@ int main(int argc, char** argv) {
   int bench_envs = 1;
   int64_t bench_steps = 1000000;
   bool bench_no_obs = false, bench_json = false;
-  CLI::App* envbench = app.add_subcommand("envbench", "env-only throughput under a uniform random policy");
+  CLI::App* envbench =
+      app.add_subcommand("envbench", "env-only throughput under a uniform random policy");
   envbench->add_option("--env", bench_env, "environment name")->capture_default_str();
   envbench->add_option("--map", bench_map, "map (smacsim)");
   envbench->add_option("--envs", bench_envs, "env copies stepped in turn")
@@ -242,6 +270,18 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber);
   envbench->add_flag("--no-obs", bench_no_obs, "do not read observations and state");
   envbench->add_flag("--json", bench_json, "print one JSON object");
+
+  std::string render_map = "3m", render_policy = "heuristic", render_out;
+  uint64_t render_seed = 0;
+  int render_frame = -1;
+  CLI::App* render = app.add_subcommand("render", "one smacsim episode as an animated SVG");
+  render->add_option("--map", render_map, "map (ignored for a run directory: its own)")
+      ->capture_default_str();
+  render->add_option("--policy", render_policy, "heuristic, random, or a run directory")
+      ->capture_default_str();
+  render->add_option("--out", render_out, "output file (.svg)")->required();
+  render->add_option("--seed", render_seed, "episode seed")->capture_default_str();
+  render->add_option("--frame", render_frame, "a still picture after this many steps instead");
 
   try {
     app.parse(argc, argv);
@@ -256,6 +296,8 @@ int main(int argc, char** argv) {
     if (resume->parsed()) return cmd_resume(run_dir, env_steps, quiet);
     if (eval->parsed()) return cmd_eval(run_dir, episodes, which);
     if (list->parsed()) return cmd_list();
+    if (render->parsed())
+      return cmd_render(render_map, render_policy, render_out, render_seed, render_frame);
     if (envbench->parsed())
       return cmd_envbench(bench_env, bench_map, bench_envs, bench_steps, bench_no_obs, bench_json);
   } catch (const UserError& e) {

@@ -58,7 +58,8 @@ void RandomPolicy::act(const float* /*obs*/, const uint8_t* avail, int num_envs,
   }
 }
 
-HeuristicPolicy::HeuristicPolicy(const envs::EnvSpec& spec, uint64_t seed) : ScriptedPolicy(spec, seed) {
+HeuristicPolicy::HeuristicPolicy(const envs::EnvSpec& spec, uint64_t seed)
+    : ScriptedPolicy(spec, seed) {
   const int n_enemies = spec.n_actions - static_cast<int>(kFirstTarget);
   for (int j = 0; j < n_enemies; ++j) {
     RowIndex r;
@@ -93,8 +94,10 @@ HeuristicPolicy::HeuristicPolicy(const envs::EnvSpec& spec, uint64_t seed) : Scr
 int64_t HeuristicPolicy::choose(int agent, const float* obs, const uint8_t* avail) const {
   if (avail[kStop] == 0) return 0;  // dead: only the no-op
   auto move_toward = [&](float dx, float dy) -> int64_t {
-    int64_t primary = std::abs(dx) >= std::abs(dy) ? (dx > 0 ? kEast : kWest) : (dy > 0 ? kNorth : kSouth);
-    int64_t secondary = std::abs(dx) >= std::abs(dy) ? (dy > 0 ? kNorth : kSouth) : (dx > 0 ? kEast : kWest);
+    int64_t primary =
+        std::abs(dx) >= std::abs(dy) ? (dx > 0 ? kEast : kWest) : (dy > 0 ? kNorth : kSouth);
+    int64_t secondary =
+        std::abs(dx) >= std::abs(dy) ? (dy > 0 ? kNorth : kSouth) : (dx > 0 ? kEast : kWest);
     if (avail[primary]) return primary;
     if (avail[secondary]) return secondary;
     return kStop;
