@@ -29,3 +29,14 @@ add_test(NAME cli.sigterm_resume
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_sigterm_resume.sh ${UTOPIA_BIN}
                  ${EXPERIMENTS}/mmdp_qmix.json ${CLI_WORK}/sigterm)
 set_tests_properties(cli.run_eval_resume cli.sigterm_resume PROPERTIES TIMEOUT 300)
+
+# smacsim tools: env throughput as JSON, and an episode rendered to SVG.
+utopia_cli_test(envbench_json 0 "\"agent_steps_per_s\":[0-9.e+]+.*\"env_steps_per_s\":[0-9.e+]+"
+                ${UTOPIA_BIN} envbench --env smacsim --map 3m --steps 2000 --json)
+utopia_cli_test(envbench_bad_map 2 "error: config key \"env.map\" has an unknown value \"3mm\" \\(did you mean \"3m\"\\?\\)"
+                ${UTOPIA_BIN} envbench --map 3mm --steps 10)
+utopia_cli_test(render_svg 0 "wrote .*render_3m.svg: [0-9]+ steps"
+                ${UTOPIA_BIN} render --map 3m --policy heuristic --out ${CLI_WORK}/render_3m.svg)
+utopia_cli_test(render_not_smacsim 2 "error: utopia render draws smacsim episodes only"
+                ${UTOPIA_BIN} render --policy ${CLI_WORK}/run_eval_resume --out ${CLI_WORK}/x.svg)
+set_tests_properties(cli.render_not_smacsim PROPERTIES DEPENDS cli.run_eval_resume)

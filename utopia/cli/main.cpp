@@ -210,6 +210,7 @@ int cmd_render(const std::string& map, const std::string& policy, const std::str
     algorithm = x.make_algorithm(maker()->spec(), seed);
   } else {  // a run directory: its env (map included) and its latest checkpoint
     runner::Experiment x = experiment_of_run(policy);
+    if (x.env_name != "smacsim") throw UserError("utopia render draws smacsim episodes only.");
     maker = x.make_env;
     algorithm = x.make_algorithm(maker()->spec(), 0);
     runner::load_algorithm(runner::resolve_checkpoint(policy, "latest"), *algorithm);
