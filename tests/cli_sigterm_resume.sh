@@ -3,6 +3,7 @@
 set -euo pipefail
 utopia=$1 experiment=$2 dir=$3
 rm -rf "$dir"
+mkdir -p "$(dirname "$dir")"
 fail() { echo "FAILED: $*" >&2; exit 1; }
 
 "$utopia" run "$experiment" --out "$dir" --set train.env_steps=1000000 --set checkpoint.interval=1000000 \

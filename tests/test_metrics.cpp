@@ -10,7 +10,7 @@
 using namespace utopia;
 namespace fs = std::filesystem;
 
-TEST_CASE("metrics rows go to JSONL and CSV; a resumed writer drops later rows",
+TEST_CASE("metrics rows go to JSONL and CSV, and a resumed writer drops later rows",
           "[core][metrics]") {
   fs::path dir = fs::temp_directory_path() / "utopia_test_metrics";
   fs::remove_all(dir);

@@ -37,7 +37,7 @@ TEST_CASE("tiger_trap: one tiger's sacrifice lets the other reach the meat: retu
   REQUIRE(env.episode_step() == 3);
 }
 
-TEST_CASE("tiger_trap: both stepping in at once both die; staying gives 0", "[envs][tiger]") {
+TEST_CASE("tiger_trap: both stepping in at once both die, and staying gives 0", "[envs][tiger]") {
   TigerTrap env;
   env.reset(1);
   int64_t both[2] = {F, F};

@@ -181,16 +181,27 @@ void Smacsim::spawn() {
         if (g.x == px && g.y == py)
           for (int n = 0; n < g.count; ++n) roster.push_back(g.type);
       const int n = static_cast<int>(roster.size());
-      const int width = static_cast<int>(std::ceil(std::sqrt(static_cast<double>(n))));
       float spacing = 0;
       for (UnitType t : roster) spacing = std::max(spacing, 2 * stats_of(t).radius + 0.1f);
+      // SC2 packs units created at a point in rings around it: a hexagonal packing,
+      // filled ring by ring (allies mirrored so both armies face each other alike).
+      std::vector<std::pair<float, float>> slots = {{0.0f, 0.0f}};
+      for (int ring = 1; static_cast<int>(slots.size()) < n; ++ring)
+        for (int side = 0; side < 6; ++side) {
+          const float a0 = static_cast<float>(M_PI / 3 * side),
+                      a1 = static_cast<float>(M_PI / 3 * (side + 1));
+          for (int j = 0; j < ring; ++j) {
+            float f = static_cast<float>(j) / static_cast<float>(ring);
+            float cx = (1 - f) * std::cos(a0) + f * std::cos(a1),
+                  cy = (1 - f) * std::sin(a0) + f * std::sin(a1);
+            slots.emplace_back(cx * spacing * static_cast<float>(ring),
+                               cy * spacing * static_cast<float>(ring));
+          }
+        }
       for (int k = 0; k < n; ++k) {
         const UnitStats& s = stats_of(roster[static_cast<size_t>(k)]);
-        int col = k % width, row = k / width;
-        float x = px + (static_cast<float>(col) - 0.5f * static_cast<float>(width - 1)) * spacing *
-                           (ally ? -1.0f : 1.0f);
-        float y =
-            py + (static_cast<float>(row) - 0.5f * static_cast<float>((n - 1) / width)) * spacing;
+        float x = px + slots[static_cast<size_t>(k)].first * (ally ? -1.0f : 1.0f);
+        float y = py + slots[static_cast<size_t>(k)].second;
         if (options_.spawn_jitter > 0) x += jitter(rng_), y += jitter(rng_);
         if (!s.is_air && !pathable(x, y)) {  // pull onto the nearest pathable cell
           float best = 1e9f, bx = px, by = py;

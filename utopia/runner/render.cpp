@@ -86,21 +86,24 @@ RenderResult render_episode(algos::Algorithm& algorithm, const envs::EnvMaker& m
 
   const double duration = options.seconds_per_step * static_cast<double>(frames.size());
   const bool still = options.still_frame >= 0;
-  const size_t shown = still ? std::min(frames.size() - 1, static_cast<size_t>(options.still_frame)) : 0;
+  const size_t shown =
+      still ? std::min(frames.size() - 1, static_cast<size_t>(options.still_frame)) : 0;
   auto animate = [&](const std::string& attribute, const std::string& vals) -> std::string {
     if (still) return "";
-    return fmt::format(R"(<animate attributeName="{}" values="{}" dur="{:.2f}s" calcMode="linear" fill="freeze"/>)",
-                       attribute, vals, duration);
+    return fmt::format(
+        R"(<animate attributeName="{}" values="{}" dur="{:.2f}s" calcMode="linear" fill="freeze"/>)",
+        attribute, vals, duration);
   };
   std::ostringstream svg;
-  svg << fmt::format(R"(<svg xmlns="http://www.w3.org/2000/svg" width="{0}" height="{1}" viewBox="0 0 {0} {1}">)",
-                     kSize, kSize + 40)
+  svg << fmt::format(
+             R"(<svg xmlns="http://www.w3.org/2000/svg" width="{0}" height="{1}" viewBox="0 0 {0} {1}">)",
+             kSize, kSize + 40)
       << "\n<rect width=\"100%\" height=\"100%\" fill=\"#222\"/>\n";
   const auto& map = env->map();
   for (const auto& cell : map.pathable)
-    svg << fmt::format(R"(<rect x="{}" y="{}" width="{}" height="{}" fill="#cfc8b0"/>)", px(static_cast<float>(cell.x_lo)),
-                       py(static_cast<float>(cell.y_hi)), (cell.x_hi - cell.x_lo) * kScale,
-                       (cell.y_hi - cell.y_lo) * kScale)
+    svg << fmt::format(R"(<rect x="{}" y="{}" width="{}" height="{}" fill="#cfc8b0"/>)",
+                       px(static_cast<float>(cell.x_lo)), py(static_cast<float>(cell.y_hi)),
+                       (cell.x_hi - cell.x_lo) * kScale, (cell.y_hi - cell.y_lo) * kScale)
         << "\n";
   const auto& units = env->units();
   for (size_t k = 0; k < units.size(); ++k) {  // attack lines under the units
@@ -111,21 +114,29 @@ RenderResult render_episode(algos::Algorithm& algorithm, const envs::EnvMaker& m
     };
     const Frame& at = frames[shown];
     svg << "<line stroke=\"" << (units[k].ally ? "#6cf" : "#f66") << "\" stroke-width=\"1.5\""
-        << fmt::format(R"( x1="{:.1f}" y1="{:.1f}" x2="{}" y2="{}" opacity="{}">)", px(at.units[k].x),
-                       py(at.units[k].y), line_end(at, true), line_end(at, false),
-                       at.units[k].target >= 0 ? "0.8" : "0")
-        << animate("x1", values(frames, [&](const Frame& f) { return fmt::format("{:.1f}", px(f.units[k].x)); }))
-        << animate("y1", values(frames, [&](const Frame& f) { return fmt::format("{:.1f}", py(f.units[k].y)); }))
+        << fmt::format(R"( x1="{:.1f}" y1="{:.1f}" x2="{}" y2="{}" opacity="{}">)",
+                       px(at.units[k].x), py(at.units[k].y), line_end(at, true),
+                       line_end(at, false), at.units[k].target >= 0 ? "0.8" : "0")
+        << animate("x1",
+                   values(frames,
+                          [&](const Frame& f) { return fmt::format("{:.1f}", px(f.units[k].x)); }))
+        << animate("y1",
+                   values(frames,
+                          [&](const Frame& f) { return fmt::format("{:.1f}", py(f.units[k].y)); }))
         << animate("x2", values(frames, [&](const Frame& f) { return line_end(f, true); }))
         << animate("y2", values(frames, [&](const Frame& f) { return line_end(f, false); }))
-        << animate("opacity", values(frames, [&](const Frame& f) { return f.units[k].target >= 0 ? "0.8" : "0"; }))
+        << animate(
+               "opacity",
+               values(frames, [&](const Frame& f) { return f.units[k].target >= 0 ? "0.8" : "0"; }))
         << "</line>\n";
   }
   for (size_t k = 0; k < units.size(); ++k) {
     const auto& u = units[k];
     double r = u.stats->radius * kScale;
-    auto cx = values(frames, [&](const Frame& f) { return fmt::format("{:.1f}", px(f.units[k].x)); });
-    auto cy = values(frames, [&](const Frame& f) { return fmt::format("{:.1f}", py(f.units[k].y)); });
+    auto cx =
+        values(frames, [&](const Frame& f) { return fmt::format("{:.1f}", px(f.units[k].x)); });
+    auto cy =
+        values(frames, [&](const Frame& f) { return fmt::format("{:.1f}", py(f.units[k].y)); });
     auto alive = values(frames, [&](const Frame& f) { return f.units[k].alive ? "1" : "0.15"; });
     const auto& first = frames[shown].units[k];  // static attributes: the first (or still) frame
     svg << fmt::format(
@@ -134,20 +145,23 @@ RenderResult render_episode(algos::Algorithm& algorithm, const envs::EnvMaker& m
                u.ally ? "ally" : "enemy", u.stats->name)
         << animate("cx", cx) << animate("cy", cy) << animate("opacity", alive) << "</circle>\n";
     // Health bar above the unit.
-    auto bar_x = values(frames, [&](const Frame& f) { return fmt::format("{:.1f}", px(f.units[k].x) - r); });
-    auto bar_y = values(frames, [&](const Frame& f) { return fmt::format("{:.1f}", py(f.units[k].y) - r - 5); });
+    auto bar_x =
+        values(frames, [&](const Frame& f) { return fmt::format("{:.1f}", px(f.units[k].x) - r); });
+    auto bar_y = values(
+        frames, [&](const Frame& f) { return fmt::format("{:.1f}", py(f.units[k].y) - r - 5); });
     auto width = values(frames, [&](const Frame& f) {
       return fmt::format("{:.1f}", f.units[k].alive ? 2 * r * f.units[k].health_fraction : 0.0);
     });
     svg << fmt::format(R"(<rect x="{:.1f}" y="{:.1f}" width="{:.1f}" height="3" fill="#4f4">)",
-                       px(first.x) - r, py(first.y) - r - 5, first.alive ? 2 * r * first.health_fraction : 0.0)
-        << animate("x", bar_x) << animate("y", bar_y)
-        << animate("width", width) << "</rect>\n";
+                       px(first.x) - r, py(first.y) - r - 5,
+                       first.alive ? 2 * r * first.health_fraction : 0.0)
+        << animate("x", bar_x) << animate("y", bar_y) << animate("width", width) << "</rect>\n";
   }
   std::string outcome = result.won ? "won" : "not won";
   if (still) outcome += fmt::format(" (still after step {})", shown);
-  svg << fmt::format(R"(<text x="8" y="{}" fill="#eee" font-family="monospace" font-size="16">smacsim {}: {} steps, return {:.2f}, {}</text>)",
-                     kSize + 26, map.name, result.steps, result.episode_return, outcome)
+  svg << fmt::format(
+             R"(<text x="8" y="{}" fill="#eee" font-family="monospace" font-size="16">smacsim {}: {} steps, return {:.2f}, {}</text>)",
+             kSize + 26, map.name, result.steps, result.episode_return, outcome)
       << "\n</svg>\n";
   std::ofstream out(path);
   if (!out) throw UserError(fmt::format("cannot write \"{}\".", path));

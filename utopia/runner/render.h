@@ -5,8 +5,8 @@
 
 #include <string>
 
-#include "utopia/algos/algorithm.h"
 #include "envs/env.h"
+#include "utopia/algos/algorithm.h"
 
 namespace utopia::runner {
 

@@ -91,7 +91,7 @@ HeuristicPolicy::HeuristicPolicy(const envs::EnvSpec& spec, uint64_t seed)
                          spec.agent_unit_types[static_cast<size_t>(i)] == "medivac");
 }
 
-int64_t HeuristicPolicy::choose(int agent, const float* obs, const uint8_t* avail) const {
+int64_t HeuristicPolicy::choose(int row, int agent, const float* obs, const uint8_t* avail) {
   if (avail[kStop] == 0) return 0;  // dead: only the no-op
   auto move_toward = [&](float dx, float dy) -> int64_t {
     int64_t primary =
@@ -120,31 +120,36 @@ int64_t HeuristicPolicy::choose(int agent, const float* obs, const uint8_t* avai
         nearest = obs[r.dist], ndx = obs[r.dx], ndy = obs[r.dy];
     return nearest < 2.0f && nearest > 0.25f ? move_toward(ndx, ndy) : kStop;
   }
-  // Attack the nearest enemy in range: with a grouped army the agents pick the same
-  // few targets, which focuses fire (SMAC's heuristic_ai picks the nearest enemy too).
-  int64_t best = -1;
-  float best_dist = 2.0f, vdx = 0, vdy = 0, visible_dist = 2.0f;
-  for (size_t j = 0; j < enemies_.size(); ++j) {
-    const RowIndex& r = enemies_[j];
-    float dist = obs[r.dist];
-    if (dist <= 0) continue;  // not seen
-    if (avail[kFirstTarget + static_cast<int64_t>(j)] && dist < best_dist)
-      best_dist = dist, best = kFirstTarget + static_cast<int64_t>(j);
-    if (dist < visible_dist) visible_dist = dist, vdx = obs[r.dx], vdy = obs[r.dy];
+  // Keep attacking the enemy chosen when it was the nearest visible one (SMAC's
+  // heuristic_ai keeps its target too); walk toward it while it is out of range.
+  int& target = targets_[static_cast<size_t>(row)];
+  if (target >= 0 && obs[enemies_[static_cast<size_t>(target)].dist] <= 0)
+    target = -1;  // dead or unseen
+  if (target < 0) {
+    float nearest = 2.0f;
+    for (size_t j = 0; j < enemies_.size(); ++j) {
+      float dist = obs[enemies_[j].dist];
+      if (dist > 0 && dist < nearest) nearest = dist, target = static_cast<int>(j);
+    }
   }
-  if (best >= 0) return best;
-  // No enemy in range: walk toward the nearest visible one (SMAC's heuristic attack
-  // order walks into range the same way); else wait.
-  if (visible_dist < 2.0f) return move_toward(vdx, vdy);
-  return kStop;
+  if (target < 0) return kStop;
+  if (avail[kFirstTarget + target]) return kFirstTarget + target;
+  const RowIndex& r = enemies_[static_cast<size_t>(target)];
+  return move_toward(obs[r.dx], obs[r.dy]);
+}
+
+void HeuristicPolicy::begin_episodes(int num_envs) {
+  targets_.assign(static_cast<size_t>(num_envs * n_agents_), -1);
 }
 
 void HeuristicPolicy::act(const float* obs, const uint8_t* avail, int num_envs, int64_t,
                           bool /*explore*/, std::vector<int64_t>& actions) {
+  if (targets_.size() != static_cast<size_t>(num_envs * n_agents_)) begin_episodes(num_envs);
   actions.resize(static_cast<size_t>(num_envs * n_agents_));
   for (int r = 0; r < num_envs * n_agents_; ++r)
-    actions[static_cast<size_t>(r)] = choose(r % n_agents_, obs + static_cast<size_t>(r) * obs_dim_,
-                                             avail + static_cast<size_t>(r) * n_actions_);
+    actions[static_cast<size_t>(r)] =
+        choose(r, r % n_agents_, obs + static_cast<size_t>(r) * obs_dim_,
+               avail + static_cast<size_t>(r) * n_actions_);
 }
 
 }  // namespace utopia::algos

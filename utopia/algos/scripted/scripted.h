@@ -1,7 +1,7 @@
 // Policies that do not learn: `random` (uniform over available actions) and
-// `heuristic` (every agent attacks the nearest enemy in range, which with a grouped
-// army focuses fire, and walks toward the nearest visible enemy otherwise; a medivac
-// heals the most damaged ally in range).
+// `heuristic` (every agent picks the nearest visible enemy and keeps attacking it,
+// walking into range first, which with a grouped army focuses fire; a medivac heals
+// the most damaged ally in range).
 // Experiment files run them with train.env_steps = 0: evaluation only.
 #pragma once
 
@@ -52,13 +52,16 @@ class HeuristicPolicy final : public ScriptedPolicy {
   void act(const float* obs, const uint8_t* avail, int num_envs, int64_t env_steps, bool explore,
            std::vector<int64_t>& actions) override;
 
+  void begin_episodes(int num_envs) override;
+
  private:
-  int64_t choose(int agent, const float* obs, const uint8_t* avail) const;
+  int64_t choose(int row, int agent, const float* obs, const uint8_t* avail);
   struct RowIndex {
     int visible = -1, dist = -1, dx = -1, dy = -1, health = -1;
   };
   std::vector<RowIndex> enemies_, allies_;
   std::vector<bool> is_healer_;
+  std::vector<int> targets_;  // per (env, agent): the enemy being attacked, -1 for none
 };
 
 }  // namespace utopia::algos
