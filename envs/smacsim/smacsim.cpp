@@ -297,6 +297,11 @@ float Smacsim::gap(const Unit& a, const Unit& b) const {
   return std::sqrt(dx * dx + dy * dy) - a.stats->radius - b.stats->radius;
 }
 
+bool Smacsim::within(const Unit& a, const Unit& b, float reach) const {
+  float dx = a.x - b.x, dy = a.y - b.y, r = reach + a.stats->radius + b.stats->radius;
+  return dx * dx + dy * dy <= r * r;  // gap(a, b) <= reach, without the square root
+}
+
 bool Smacsim::can_move(const Unit& u, int direction) const {
   const float m = kMoveAmount / 2;  // SMAC checks half the move amount ahead
   float x = u.x, y = u.y;
@@ -419,7 +424,7 @@ void Smacsim::heal(int i) {
     u.order = Unit::kIdle;
     return;
   }
-  if (gap(u, t) > u.stats->range) {
+  if (!within(u, t, u.stats->range)) {
     move_towards(i, t.x, t.y, u.stats->radius + t.stats->radius + u.stats->range * 0.9f);
     return;
   }
@@ -453,8 +458,7 @@ void Smacsim::act(int i) {
         return;
       }
       const Unit& t = units_[static_cast<size_t>(u.target)];
-      float g = gap(u, t);
-      if (g <= u.stats->range && can_hit(u, t)) {
+      if (within(u, t, u.stats->range) && can_hit(u, t)) {
         if (u.cooldown <= 0) fire(i, u.target);
       } else if (u.stats->speed > 0) {
         move_towards(i, t.x, t.y, u.stats->radius + t.stats->radius + u.stats->range * 0.95f);
@@ -495,17 +499,17 @@ void Smacsim::enemy_ai(int i) {
   // auto-acquire does, so melee units flow around a blocked target.
   if (u.target >= 0) {
     const Unit& t = units_[static_cast<size_t>(u.target)];
-    if (!t.alive || gap(u, t) > u.stats->sight) {
+    if (!t.alive || !within(u, t, u.stats->sight)) {
       u.target = -1;
-    } else if (gap(u, t) > u.stats->range) {
+    } else if (!within(u, t, u.stats->range)) {
       int in_range = -1;
       if (u.last_attacker >= 0) {
         const Unit& a = units_[static_cast<size_t>(u.last_attacker)];
-        if (a.alive && can_hit(u, a) && gap(u, a) <= u.stats->range) in_range = u.last_attacker;
+        if (a.alive && can_hit(u, a) && within(u, a, u.stats->range)) in_range = u.last_attacker;
       }
       for (int k = 0; k < n_agents_ && in_range < 0; ++k) {
         const Unit& v = units_[static_cast<size_t>(k)];
-        if (v.alive && can_hit(u, v) && gap(u, v) <= u.stats->range) in_range = k;
+        if (v.alive && can_hit(u, v) && within(u, v, u.stats->range)) in_range = k;
       }
       if (in_range >= 0) u.target = in_range;
     }

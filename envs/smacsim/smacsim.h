@@ -128,6 +128,7 @@ class Smacsim final : public Env {
   void regenerate();
   bool can_move(const Unit& u, int direction) const;
   float gap(const Unit& a, const Unit& b) const;
+  bool within(const Unit& a, const Unit& b, float reach) const;
   int game_end_code() const;  // 1 won, -1 lost, 0 draw (both sides empty), 2 running
   bool only_medivacs_left(bool ally) const;
   void write_agent_obs(int agent, float* out) const;
