@@ -25,22 +25,30 @@ const std::vector<CellRect> kOctagon = {
 const std::vector<CellRect> kArena6h = {{8, 10, 10, 20}, {10, 18, 8, 22}, {18, 20, 10, 20}};
 const std::vector<CellRect> kArena2s = {{8, 20, 8, 20}, {20, 22, 10, 18}, {22, 24, 12, 16}};
 
-MapInfo strip_map(std::string name, std::vector<SpawnGroup> allies, std::vector<SpawnGroup> enemies,
-                  int limit, Race race, int bits, std::string map_type) {
+MapInfo special(std::string name, std::vector<SpawnGroup> allies, std::vector<SpawnGroup> enemies,
+                int limit, Race ally_race, Race enemy_race, int bits, std::string map_type,
+                std::vector<CellRect> pathable, EnemyOrder order, float ax, float ay) {
   MapInfo m;
   m.name = std::move(name);
   m.allies = std::move(allies);
   m.enemies = std::move(enemies);
   m.episode_limit = limit;
-  m.ally_race = race;
-  m.enemy_race = race;
+  m.ally_race = ally_race;
+  m.enemy_race = enemy_race;
   m.unit_type_bits = bits;
   m.map_type = std::move(map_type);
-  m.pathable = kStrip;
-  m.enemy_order = EnemyOrder::kAttackMove;
-  m.attack_x = 9;
-  m.attack_y = 16;
+  m.pathable = std::move(pathable);
+  m.enemy_order = order;
+  m.attack_x = ax;
+  m.attack_y = ay;
   return m;
+}
+
+// The standard strip: enemies attack-move to the allies' spawn point (9, 16).
+MapInfo strip_map(std::string name, std::vector<SpawnGroup> allies, std::vector<SpawnGroup> enemies,
+                  int limit, Race race, int bits, std::string map_type) {
+  return special(std::move(name), std::move(allies), std::move(enemies), limit, race, race, bits,
+                 std::move(map_type), kStrip, EnemyOrder::kAttackMove, 9, 16);
 }
 
 std::vector<SpawnGroup> at_ally_point(std::vector<std::pair<UnitType, int>> roster) {
@@ -72,25 +80,6 @@ MapInfo mmm(const std::string& name, int marauders, int marines_, int e_marauder
       name, at_ally_point({{U::kMedivac, 1}, {U::kMarauder, marauders}, {U::kMarine, marines_}}),
       at_enemy_point({{U::kMedivac, 1}, {U::kMarauder, e_marauders}, {U::kMarine, e_marines}}),
       limit, Race::kTerran, 3, "MMM");
-}
-
-MapInfo special(std::string name, std::vector<SpawnGroup> allies, std::vector<SpawnGroup> enemies,
-                int limit, Race ally_race, Race enemy_race, int bits, std::string map_type,
-                std::vector<CellRect> pathable, EnemyOrder order, float ax, float ay) {
-  MapInfo m;
-  m.name = std::move(name);
-  m.allies = std::move(allies);
-  m.enemies = std::move(enemies);
-  m.episode_limit = limit;
-  m.ally_race = ally_race;
-  m.enemy_race = enemy_race;
-  m.unit_type_bits = bits;
-  m.map_type = std::move(map_type);
-  m.pathable = std::move(pathable);
-  m.enemy_order = order;
-  m.attack_x = ax;
-  m.attack_y = ay;
-  return m;
 }
 
 std::vector<MapInfo> build_maps() {
