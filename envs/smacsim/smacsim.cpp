@@ -20,6 +20,7 @@ constexpr float kSightRange = 9.0f;    // SMAC unit_sight_range: observation
 constexpr float kMinScanRange = 5.0f;  // enemy auto-acquire range (edge to edge)
 constexpr float kColossusBeamHalfWidth = 0.3f;
 constexpr float kMinDamage = 0.5f;  // SC2: armor never lowers a hit below 0.5
+constexpr float kPi = 3.14159265358979f;
 
 // Ground-only weapons cannot hit air units (the medivac).
 bool can_hit(const Unit& attacker, const Unit& target) {
@@ -188,8 +189,8 @@ void Smacsim::spawn() {
       std::vector<std::pair<float, float>> slots = {{0.0f, 0.0f}};
       for (int ring = 1; static_cast<int>(slots.size()) < n; ++ring)
         for (int side = 0; side < 6; ++side) {
-          const float a0 = static_cast<float>(M_PI / 3 * side),
-                      a1 = static_cast<float>(M_PI / 3 * (side + 1));
+          const float a0 = kPi / 3 * static_cast<float>(side),
+                      a1 = kPi / 3 * static_cast<float>(side + 1);
           for (int j = 0; j < ring; ++j) {
             float f = static_cast<float>(j) / static_cast<float>(ring);
             float cx = (1 - f) * std::cos(a0) + f * std::cos(a1),
