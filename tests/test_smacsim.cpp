@@ -418,3 +418,26 @@ TEST_CASE(
   REQUIRE(u[4].health < 45.0f);  // in range now, and firing
   REQUIRE(u[0].target == 4);     // the target sticks while it lives
 }
+
+TEST_CASE("smacsim: an enemy's first shot waits enemy_acquire_delay_loops after it acquires",
+          "[envs][smacsim]") {
+  for (int delay : {0, 4}) {
+    SmacsimOptions o;
+    o.cooldown_jitter_loops = 0;
+    o.enemy_acquire_delay_loops = delay;
+    Smacsim env(o);
+    park_everyone(env);
+    auto& u = env.mutable_units();
+    u[3].x = u[0].x;  // 3 above ally 0, in its range, attack-moving; the other allies are farther
+    u[3].y = u[0].y + 3.0f;
+    u[3].order = Unit::kAttackMove;
+    u[3].goal_x = u[3].x;
+    u[3].goal_y = u[3].y;
+    int first_hit = -1;
+    for (int loop = 1; loop <= 10 && first_hit < 0; ++loop) {
+      env.run_loop();
+      if (u[0].health < 45.0f) first_hit = loop;
+    }
+    REQUIRE(first_hit == delay + 1);
+  }
+}

@@ -58,6 +58,8 @@ SmacsimOptions parse_smacsim_options(ConfigReader& c) {
   o.reward_scale = c.flag("reward_scale", o.reward_scale);
   o.reward_scale_rate = c.real("reward_scale_rate", o.reward_scale_rate, 1e-6);
   o.heuristic_ai = c.flag("heuristic_ai", o.heuristic_ai);
+  o.enemy_acquire_delay_loops =
+      static_cast<int>(c.integer("enemy_acquire_delay_loops", o.enemy_acquire_delay_loops, 0, 64));
   o.heuristic_rest = c.flag("heuristic_rest", o.heuristic_rest);
   o.cooldown_jitter_loops =
       static_cast<int>(c.integer("cooldown_jitter_loops", o.cooldown_jitter_loops, 0, 16));
@@ -532,6 +534,8 @@ void Smacsim::enemy_ai(int i) {
       best = k, best_gap = g, best_is_combat = combat;
   }
   u.target = best;
+  if (best >= 0 && options_.enemy_acquire_delay_loops > 0)
+    u.cooldown = std::max(u.cooldown, static_cast<float>(options_.enemy_acquire_delay_loops));
 }
 
 void Smacsim::separate() {

@@ -62,6 +62,9 @@ struct SmacsimOptions {
   // attack timing varies; the only randomness besides spawn_jitter.
   int cooldown_jitter_loops = 2;
   float spawn_jitter = 0.0f;  // uniform +- offset of spawn positions
+  // Game loops an enemy waits after acquiring a target before its first shot (0: it
+  // fires in the loop it acquires). The scripted benchmarks are very sensitive to it.
+  int enemy_acquire_delay_loops = 0;
 };
 
 SmacsimOptions parse_smacsim_options(ConfigReader& config);
