@@ -9,7 +9,7 @@ utopia=${1:-$here/../build/utopia}
 out=${2:-runs/bench_smacsim_scripted}
 maps=${MAPS:-3m 8m 2s3z 3s5z MMM2 5m_vs_6m corridor 27m_vs_30m}
 episodes=${EPISODES:-200}
-extra=()  # SETS="env.enemy_acquire_delay_loops=4 ..." adds --set overrides
+extra=()  # SETS="env.target_switch_delay_loops=2 ..." adds --set overrides
 for kv in ${SETS:-}; do extra+=(--set "$kv"); done
 rm -rf "$out"
 printf '%-12s %-13s %-9s %-14s\n' map policy win_rate return_mean

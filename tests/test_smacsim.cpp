@@ -174,6 +174,7 @@ TEST_CASE("smacsim: damage rules: shields first, armor, bonus, multiple attacks"
     target.x = u[static_cast<size_t>(ally_zealot)].x + 1.0f;  // touching: melee range
     target.y = u[static_cast<size_t>(ally_zealot)].y;
     target.shield = 3.0f;
+    target.loops_since_damage = 0;  // no shield regeneration during the step
     env.invalidate();
     std::vector<int64_t> a(5, 1);
     a[static_cast<size_t>(ally_zealot)] = 6 + (enemy_zealot - env.n_agents());
@@ -419,12 +420,12 @@ TEST_CASE(
   REQUIRE(u[0].target == 4);     // the target sticks while it lives
 }
 
-TEST_CASE("smacsim: an enemy's first shot waits enemy_acquire_delay_loops after it acquires",
+TEST_CASE("smacsim: the first shot at a new target waits target_switch_delay_loops",
           "[envs][smacsim]") {
   for (int delay : {0, 4}) {
     SmacsimOptions o;
     o.cooldown_jitter_loops = 0;
-    o.enemy_acquire_delay_loops = delay;
+    o.target_switch_delay_loops = delay;
     Smacsim env(o);
     park_everyone(env);
     auto& u = env.mutable_units();

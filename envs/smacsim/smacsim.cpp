@@ -58,8 +58,8 @@ SmacsimOptions parse_smacsim_options(ConfigReader& c) {
   o.reward_scale = c.flag("reward_scale", o.reward_scale);
   o.reward_scale_rate = c.real("reward_scale_rate", o.reward_scale_rate, 1e-6);
   o.heuristic_ai = c.flag("heuristic_ai", o.heuristic_ai);
-  o.enemy_acquire_delay_loops =
-      static_cast<int>(c.integer("enemy_acquire_delay_loops", o.enemy_acquire_delay_loops, 0, 64));
+  o.target_switch_delay_loops =
+      static_cast<int>(c.integer("target_switch_delay_loops", o.target_switch_delay_loops, 0, 64));
   o.heuristic_rest = c.flag("heuristic_rest", o.heuristic_rest);
   o.cooldown_jitter_loops =
       static_cast<int>(c.integer("cooldown_jitter_loops", o.cooldown_jitter_loops, 0, 16));
@@ -398,9 +398,9 @@ void Smacsim::fire(int i, int target) {
     }
   }
   u.cooldown = s.cooldown_loops;
-  if (options_.cooldown_jitter_loops > 0)
-    u.cooldown += static_cast<float>(
-        std::uniform_int_distribution<int>(0, options_.cooldown_jitter_loops)(rng_));
+  if (options_.cooldown_jitter_loops > 0)  // SC2's random delay: -1/16 s to +jitter/16 s
+    u.cooldown += std::uniform_real_distribution<float>(
+        -1.0f, static_cast<float>(options_.cooldown_jitter_loops))(rng_);
 }
 
 void Smacsim::deal_damage(int target, float amount, int hits, int attacker) {
@@ -472,6 +472,19 @@ void Smacsim::act(int i) {
 }
 
 void Smacsim::enemy_ai(int i) {
+  const int previous = units_[static_cast<size_t>(i)].target;
+  choose_enemy_target(i);
+  Unit& u = units_[static_cast<size_t>(i)];
+  if (u.target >= 0 && u.target != previous) delay_first_shot(u);
+}
+
+void Smacsim::delay_first_shot(Unit& u) const {
+  // A new target means the attack's wind-up again before the first shot.
+  if (options_.target_switch_delay_loops > 0)
+    u.cooldown = std::max(u.cooldown, static_cast<float>(options_.target_switch_delay_loops));
+}
+
+void Smacsim::choose_enemy_target(int i) {
   Unit& u = units_[static_cast<size_t>(i)];
   if (u.stats->heals) {  // enemy medivac: heal the most damaged friend, else follow the army
     int best = -1;
@@ -534,8 +547,6 @@ void Smacsim::enemy_ai(int i) {
       best = k, best_gap = g, best_is_combat = combat;
   }
   u.target = best;
-  if (best >= 0 && options_.enemy_acquire_delay_loops > 0)
-    u.cooldown = std::max(u.cooldown, static_cast<float>(options_.enemy_acquire_delay_loops));
 }
 
 void Smacsim::separate() {
@@ -695,6 +706,7 @@ int64_t Smacsim::heuristic_order(int agent) {
     u.goal_y += dy > 0 ? kMoveAmount : -kMoveAmount;
     return dy > 0 ? kNorth : kSouth;
   }
+  if (!u.stats->heals && target != u.target) delay_first_shot(u);
   u.order = u.stats->heals ? Unit::kHeal : Unit::kAttack;
   u.target = target;
   return action;
@@ -723,13 +735,10 @@ StepResult Smacsim::step(const int64_t* actions) {
       u.goal_y = u.y + (a == kNorth ? kMoveAmount : a == kSouth ? -kMoveAmount : 0.0f);
     } else if (a >= kActionsNoAttack) {
       int j = static_cast<int>(a) - kActionsNoAttack;
-      if (u.stats->heals) {
-        u.order = Unit::kHeal;
-        u.target = j;
-      } else {
-        u.order = Unit::kAttack;
-        u.target = n_agents_ + j;
-      }
+      const int target = u.stats->heals ? j : n_agents_ + j;
+      if (!u.stats->heals && target != u.target) delay_first_shot(u);
+      u.order = u.stats->heals ? Unit::kHeal : Unit::kAttack;
+      u.target = target;
     }
   }
   for (size_t k = 0; k < units_.size(); ++k) previous_hp_[k] = units_[k].health + units_[k].shield;

@@ -58,13 +58,15 @@ struct SmacsimOptions {
   // heuristic_rest: where the attack is not an available action, move toward the target.
   bool heuristic_ai = false;
   bool heuristic_rest = false;
-  // smacsim: extra game loops (0..n, uniform) added to each weapon cooldown, as SC2's
-  // attack timing varies; the only randomness besides spawn_jitter.
+  // smacsim: SC2's random attack delay, uniform in [-1, n] game loops added to each
+  // weapon cooldown (SC2: -0.0625 to +0.125 game s, i.e. n = 2); 0 turns it off. The
+  // only randomness besides spawn_jitter.
   int cooldown_jitter_loops = 2;
   float spawn_jitter = 0.0f;  // uniform +- offset of spawn positions
-  // Game loops an enemy waits after acquiring a target before its first shot (0: it
-  // fires in the loop it acquires). The scripted benchmarks are very sensitive to it.
-  int enemy_acquire_delay_loops = 0;
+  // Game loops any unit waits before its first shot at a new target: the attack's
+  // wind-up (SC2's weapon damage point), replayed on every change of target. 1 loop
+  // (1/16 s) approximates it (unconfirmed); the scripted benchmarks are sensitive to it.
+  int target_switch_delay_loops = 1;
 };
 
 SmacsimOptions parse_smacsim_options(ConfigReader& config);
@@ -122,6 +124,8 @@ class Smacsim final : public Env {
   void spawn();
   void update_avail() const;
   void enemy_ai(int i);
+  void choose_enemy_target(int i);
+  void delay_first_shot(Unit& u) const;
   void heal(int i);
   void act(int i);
   void fire(int i, int target);
