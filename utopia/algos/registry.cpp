@@ -11,7 +11,9 @@ const std::vector<envs::CatalogEntry>& algorithm_catalog() {
       {"qmix", "QMIX: recurrent agents, monotonic hypernetwork mixer on the state", {}},
       {"vdn", "VDN: recurrent agents, team value = sum of agent values", {}},
       {"iql", "IQL: independent recurrent Q-learners on the team reward", {}},
-      {"heuristic", "scripted: attack the nearest enemy in range (focus fire), medivacs heal", {}},
+      {"heuristic",
+       "scripted: keep attacking the nearest visible enemy (walking into range), medivacs heal",
+       {}},
       {"random", "scripted: uniform over the available actions", {}},
   };
   return catalog;
