@@ -47,7 +47,9 @@ utopia_warnings(utopia_envs)
 
 add_library(utopia_modules STATIC
   modules/recurrent_agent.cpp
-  modules/qmix_mixer.cpp)
+  modules/qmix_mixer.cpp
+  modules/policy_net.cpp
+  modules/value_normalizer.cpp)
 target_link_libraries(utopia_modules PUBLIC utopia_core ${TORCH_LIBRARIES})
 utopia_warnings(utopia_modules)
 if(UTOPIA_USE_PCH)
@@ -62,6 +64,10 @@ add_library(utopia_lib STATIC
   utopia/algos/value_based/qmix_options.cpp
   utopia/algos/value_based/td_lambda.cpp
   utopia/algos/value_based/qmix.cpp
+  utopia/algos/mappo/mappo_options.cpp
+  utopia/algos/mappo/gae.cpp
+  utopia/algos/mappo/ppo_loss.cpp
+  utopia/algos/mappo/mappo.cpp
   utopia/runner/experiment.cpp
   utopia/runner/episode_runner.cpp
   utopia/runner/checkpoint.cpp

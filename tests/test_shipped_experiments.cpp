@@ -39,7 +39,7 @@ TEST_CASE("every shipped experiment file runs at a tiny budget", "[runner][exper
     REQUIRE(fs::exists(fs::path(dir) / "metrics.csv"));
     REQUIRE(fs::exists(fs::path(dir) / "log.txt"));
     auto rows = read_metrics_jsonl((fs::path(dir) / "metrics.jsonl").string());
-    REQUIRE(rows.size() >= 2);
+    REQUIRE(rows.size() >= 1);  // one batch of many parallel episodes may pass the whole budget
     REQUIRE(std::isfinite(rows.back().at("eval/return_mean")));
     // The saved policy evaluates as `utopia eval` would.
     auto checkpoints = list_checkpoints((fs::path(dir) / "checkpoints").string());

@@ -1,5 +1,6 @@
 #include "utopia/algos/registry.h"
 
+#include "utopia/algos/mappo/mappo.h"
 #include "utopia/algos/scripted/scripted.h"
 #include "utopia/algos/value_based/qmix.h"
 #include "utopia/core/config.h"
@@ -11,6 +12,8 @@ const std::vector<envs::CatalogEntry>& algorithm_catalog() {
       {"qmix", "QMIX: recurrent agents, monotonic hypernetwork mixer on the state", {}},
       {"vdn", "VDN: recurrent agents, team value = sum of agent values", {}},
       {"iql", "IQL: independent recurrent Q-learners on the team reward", {}},
+      {"mappo", "MAPPO: shared recurrent actor, centralised critic on the state, PPO", {}},
+      {"ippo", "IPPO: as MAPPO, each agent's critic on its own observation", {}},
       {"heuristic",
        "scripted: keep attacking the nearest visible enemy (walking into range), medivacs heal",
        {}},
@@ -23,6 +26,12 @@ AlgorithmMaker parse_algo_config(ConfigReader& algo_config) {
   std::vector<std::string> names;
   for (const auto& entry : algorithm_catalog()) names.push_back(entry.name);
   std::string name = algo_config.required_choice("name", names);
+  if (name == "mappo" || name == "ippo") {
+    MappoOptions options = parse_mappo_options(algo_config, name);
+    return [options](const envs::EnvSpec& spec, uint64_t seed) -> std::unique_ptr<Algorithm> {
+      return std::make_unique<Mappo>(spec, options, seed);
+    };
+  }
   if (name == "random")
     return [](const envs::EnvSpec& spec, uint64_t seed) -> std::unique_ptr<Algorithm> {
       return std::make_unique<RandomPolicy>(spec, seed);

@@ -21,15 +21,28 @@ torch::Tensor from_vector(const void* data, std::vector<int64_t> sizes, torch::D
 }  // namespace
 
 EpisodeBuffer::EpisodeBuffer(EpisodeShape s, int64_t capacity) : shape_(s), capacity_(capacity) {
-  const int64_t c = capacity, t = s.max_steps, n = s.n_agents;
-  obs_ = torch::zeros({c, t + 1, n, s.obs_dim});
-  state_ = torch::zeros({c, t + 1, s.state_dim});
-  avail_ = torch::zeros({c, t + 1, n, s.n_actions}, torch::kBool);
-  actions_ = torch::zeros({c, t, n}, torch::kInt64);
-  reward_ = torch::zeros({c, t});
-  terminated_ = torch::zeros({c, t});
-  filled_ = torch::zeros({c, t});
-  length_ = torch::zeros({c}, torch::kInt64);
+  reserve(1);
+}
+
+void EpisodeBuffer::reserve(int64_t episodes) {
+  // Storage grows geometrically up to the capacity: a large buffer on a large map costs
+  // memory only as it fills.
+  const int64_t allocated = obs_.defined() ? obs_.size(0) : 0;
+  if (episodes <= allocated) return;
+  const int64_t c = std::min(capacity_, std::max({episodes, 2 * allocated, int64_t{64}}));
+  const int64_t t = shape_.max_steps, n = shape_.n_agents;
+  auto grow = [&](torch::Tensor& x, torch::Tensor fresh) {
+    if (x.defined()) fresh.slice(0, 0, allocated).copy_(x);
+    x = std::move(fresh);
+  };
+  grow(obs_, torch::zeros({c, t + 1, n, shape_.obs_dim}));
+  grow(state_, torch::zeros({c, t + 1, shape_.state_dim}));
+  grow(avail_, torch::zeros({c, t + 1, n, shape_.n_actions}, torch::kBool));
+  grow(actions_, torch::zeros({c, t, n}, torch::kInt64));
+  grow(reward_, torch::zeros({c, t}));
+  grow(terminated_, torch::zeros({c, t}));
+  grow(filled_, torch::zeros({c, t}));
+  grow(length_, torch::zeros({c}, torch::kInt64));
 }
 
 void EpisodeBuffer::insert(const EpisodeBatch& b) {
@@ -43,6 +56,7 @@ void EpisodeBuffer::insert(const EpisodeBatch& b) {
   auto terminated = from_vector(b.terminated.data(), {e, t}, torch::kFloat32);
   auto filled = from_vector(b.filled.data(), {e, t}, torch::kFloat32);
   auto length = from_vector(b.length.data(), {e}, torch::kInt64);
+  reserve(std::min(capacity_, size_ + e));
   // Slots in ring order; one index_copy_ per tensor.
   std::vector<int64_t> slots(static_cast<size_t>(e));
   for (int64_t i = 0; i < e; ++i) slots[static_cast<size_t>(i)] = (next_ + i) % capacity_;
@@ -108,6 +122,7 @@ void EpisodeBuffer::load(torch::serialize::InputArchive& archive) {
     throw CheckpointError(fmt::format(
         "the checkpoint's replay buffer holds {} episodes, more than this run's capacity of {}.",
         size_, capacity_));
+  reserve(size_);
   auto restore = [&](const char* key, torch::Tensor& dst) {
     torch::Tensor src;
     archive.read(key, src);

@@ -45,6 +45,8 @@ class EpisodeBuffer {
   void load(torch::serialize::InputArchive& archive);
 
  private:
+  void reserve(int64_t episodes);
+
   EpisodeShape shape_;
   int64_t capacity_;
   int64_t size_ = 0;

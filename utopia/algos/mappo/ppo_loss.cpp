@@ -1,0 +1,40 @@
+#include "utopia/algos/mappo/ppo_loss.h"
+
+#include <torch/torch.h>
+
+namespace utopia::algos {
+
+namespace {
+torch::Tensor masked_mean(const torch::Tensor& x, const torch::Tensor& mask) {
+  return (x * mask).sum() / mask.sum().clamp_min(1.0);
+}
+}  // namespace
+
+torch::Tensor huber(const torch::Tensor& error, double delta) {
+  if (delta <= 0) return 0.5 * error.pow(2);
+  auto a = error.abs();
+  return torch::where(a <= delta, 0.5 * error.pow(2), delta * (a - 0.5 * delta));
+}
+
+PpoLosses ppo_losses(const PpoLossInput& in, const PpoLossOptions& o) {
+  PpoLosses out;
+  auto log_ratio = in.log_probs - in.old_log_probs;
+  auto ratio = log_ratio.exp();
+  auto surr1 = ratio * in.advantages;
+  auto surr2 = ratio.clamp(1.0 - o.clip, 1.0 + o.clip) * in.advantages;
+  out.policy = -masked_mean(torch::min(surr1, surr2), in.policy_mask);
+  out.entropy = masked_mean(in.entropy, in.policy_mask);
+  auto clipped = in.old_values + (in.values - in.old_values).clamp(-o.value_clip, o.value_clip);
+  auto value_loss = torch::max(huber(in.returns - in.values, o.huber_delta),
+                               huber(in.returns - clipped, o.huber_delta));
+  out.value = masked_mean(value_loss, in.value_mask);
+  {
+    torch::NoGradGuard no_grad;
+    out.approx_kl = masked_mean((ratio - 1) - log_ratio, in.policy_mask).item<double>();
+    out.clipfrac = masked_mean(((ratio - 1).abs() > o.clip).to(torch::kFloat32), in.policy_mask)
+                       .item<double>();
+  }
+  return out;
+}
+
+}  // namespace utopia::algos

@@ -1,0 +1,32 @@
+// The PPO losses on one mini-batch (masked means over active agent-steps):
+//   policy = -mean(min(r A, clip(r, 1-c, 1+c) A)),  r = exp(logp - logp_old)
+//   value  = mean(max(huber(R - V), huber(R - (V_old + clip(V - V_old, -cv, cv)))))
+//   entropy = mean(H), approx_kl = mean((r - 1) - log r), clipfrac = mean(|r - 1| > c)
+#pragma once
+
+#include <torch/types.h>
+
+namespace utopia::algos {
+
+struct PpoLossInput {
+  torch::Tensor log_probs, old_log_probs, advantages, entropy, policy_mask;
+  torch::Tensor values, old_values, returns, value_mask;  // in the critic's (normalised) scale
+};
+
+struct PpoLossOptions {
+  double clip = 0.2;
+  double value_clip = 0.2;
+  double huber_delta = 10.0;  // 0: squared error
+};
+
+struct PpoLosses {
+  torch::Tensor policy, value, entropy;  // differentiable
+  double approx_kl = 0, clipfrac = 0;
+};
+
+// Huber loss elementwise (0.5 e^2 inside delta), or 0.5 e^2 when delta = 0.
+torch::Tensor huber(const torch::Tensor& error, double delta);
+
+PpoLosses ppo_losses(const PpoLossInput& in, const PpoLossOptions& options);
+
+}  // namespace utopia::algos
