@@ -79,7 +79,8 @@ void Mappo::act(const float* obs, const uint8_t* avail, int num_envs, int64_t /*
   }
   const float* z = logits.data_ptr<float>();
   actions.resize(static_cast<size_t>(rows));
-  std::vector<double> p(static_cast<size_t>(n_actions_));
+  std::vector<double>& p = probs_;
+  p.resize(static_cast<size_t>(n_actions_));
   for (int64_t r = 0; r < rows; ++r) {
     const uint8_t* legal = avail + r * n_actions_;
     const float* zr = z + r * n_actions_;

@@ -56,6 +56,7 @@ class Mappo final : public Algorithm {
   data::EpisodeBatch batch_;
   torch::Tensor hidden_;
   std::vector<float> act_inputs_;
+  std::vector<double> probs_;  // scratch of act()
   int64_t updates_ = 0;
 };
 
