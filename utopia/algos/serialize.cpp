@@ -34,6 +34,34 @@ void read_rng(torch::serialize::InputArchive& archive, const std::string& key,
   in >> rng;
 }
 
+void write_module(torch::serialize::OutputArchive& archive, const std::string& key,
+                  const torch::nn::Module& module) {
+  torch::serialize::OutputArchive nested;
+  module.save(nested);
+  archive.write(key, nested);
+}
+
+void read_module(torch::serialize::InputArchive& archive, const std::string& key,
+                 torch::nn::Module& module) {
+  torch::serialize::InputArchive nested;
+  archive.read(key, nested);
+  module.load(nested);
+}
+
+void write_optimizer(torch::serialize::OutputArchive& archive, const std::string& key,
+                     const torch::optim::Optimizer& optimizer) {
+  torch::serialize::OutputArchive nested;
+  optimizer.save(nested);
+  archive.write(key, nested);
+}
+
+void read_optimizer(torch::serialize::InputArchive& archive, const std::string& key,
+                    torch::optim::Optimizer& optimizer) {
+  torch::serialize::InputArchive nested;
+  archive.read(key, nested);
+  optimizer.load(nested);
+}
+
 void blend_parameters(const torch::nn::Module& src, torch::nn::Module& dst, double tau) {
   torch::NoGradGuard no_grad;
   auto from = src.parameters();

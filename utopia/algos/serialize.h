@@ -6,6 +6,7 @@
 #include <string>
 
 #include <torch/nn/module.h>
+#include <torch/optim/optimizer.h>
 #include <torch/serialize/input-archive.h>
 #include <torch/serialize/output-archive.h>
 
@@ -19,6 +20,16 @@ void write_rng(torch::serialize::OutputArchive& archive, const std::string& key,
                const std::mt19937_64& rng);
 void read_rng(torch::serialize::InputArchive& archive, const std::string& key,
               std::mt19937_64& rng);
+
+// A module's or an optimiser's state as a nested archive under `key`.
+void write_module(torch::serialize::OutputArchive& archive, const std::string& key,
+                  const torch::nn::Module& module);
+void read_module(torch::serialize::InputArchive& archive, const std::string& key,
+                 torch::nn::Module& module);
+void write_optimizer(torch::serialize::OutputArchive& archive, const std::string& key,
+                     const torch::optim::Optimizer& optimizer);
+void read_optimizer(torch::serialize::InputArchive& archive, const std::string& key,
+                    torch::optim::Optimizer& optimizer);
 
 // dst <- tau * src + (1 - tau) * dst for every parameter (tau = 1: a hard copy).
 void blend_parameters(const torch::nn::Module& src, torch::nn::Module& dst, double tau);

@@ -241,33 +241,21 @@ std::vector<std::string> Mappo::metric_names() const {
 }
 
 void Mappo::save(torch::serialize::OutputArchive& archive) const {
-  torch::serialize::OutputArchive actor, critic, norm, actor_opt, critic_opt;
-  actor_->save(actor);
-  critic_->save(critic);
-  value_norm_->save(norm);
-  actor_optimizer_->save(actor_opt);
-  critic_optimizer_->save(critic_opt);
-  archive.write("actor", actor);
-  archive.write("critic", critic);
-  archive.write("value_norm", norm);
-  archive.write("actor_optimizer", actor_opt);
-  archive.write("critic_optimizer", critic_opt);
+  write_module(archive, "actor", *actor_);
+  write_module(archive, "critic", *critic_);
+  write_module(archive, "value_norm", *value_norm_);
+  write_optimizer(archive, "actor_optimizer", *actor_optimizer_);
+  write_optimizer(archive, "critic_optimizer", *critic_optimizer_);
   write_rng(archive, "rng", rng_);
   archive.write("updates", torch::tensor(updates_));
 }
 
 void Mappo::load(torch::serialize::InputArchive& archive) {
-  torch::serialize::InputArchive actor, critic, norm, actor_opt, critic_opt;
-  archive.read("actor", actor);
-  actor_->load(actor);
-  archive.read("critic", critic);
-  critic_->load(critic);
-  archive.read("value_norm", norm);
-  value_norm_->load(norm);
-  archive.read("actor_optimizer", actor_opt);
-  actor_optimizer_->load(actor_opt);
-  archive.read("critic_optimizer", critic_opt);
-  critic_optimizer_->load(critic_opt);
+  read_module(archive, "actor", *actor_);
+  read_module(archive, "critic", *critic_);
+  read_module(archive, "value_norm", *value_norm_);
+  read_optimizer(archive, "actor_optimizer", *actor_optimizer_);
+  read_optimizer(archive, "critic_optimizer", *critic_optimizer_);
   read_rng(archive, "rng", rng_);
   torch::Tensor updates;
   archive.read("updates", updates);

@@ -211,20 +211,14 @@ std::vector<std::string> Qmix::metric_names() const {
 }
 
 void Qmix::save(torch::serialize::OutputArchive& archive) const {
-  torch::serialize::OutputArchive agent, target_agent, optimizer, buffer;
-  agent_->save(agent);
-  target_agent_->save(target_agent);
-  archive.write("agent", agent);
-  archive.write("target_agent", target_agent);
+  write_module(archive, "agent", *agent_);
+  write_module(archive, "target_agent", *target_agent_);
   if (mixer_) {
-    torch::serialize::OutputArchive mixer, target_mixer;
-    mixer_->save(mixer);
-    target_mixer_->save(target_mixer);
-    archive.write("mixer", mixer);
-    archive.write("target_mixer", target_mixer);
+    write_module(archive, "mixer", *mixer_);
+    write_module(archive, "target_mixer", *target_mixer_);
   }
-  optimizer_->save(optimizer);
-  archive.write("optimizer", optimizer);
+  write_optimizer(archive, "optimizer", *optimizer_);
+  torch::serialize::OutputArchive buffer;
   buffer_.save(buffer);
   archive.write("buffer", buffer);
   write_rng(archive, "rng", rng_);
@@ -233,20 +227,14 @@ void Qmix::save(torch::serialize::OutputArchive& archive) const {
 }
 
 void Qmix::load(torch::serialize::InputArchive& archive) {
-  torch::serialize::InputArchive agent, target_agent, optimizer, buffer;
-  archive.read("agent", agent);
-  agent_->load(agent);
-  archive.read("target_agent", target_agent);
-  target_agent_->load(target_agent);
+  read_module(archive, "agent", *agent_);
+  read_module(archive, "target_agent", *target_agent_);
   if (mixer_) {
-    torch::serialize::InputArchive mixer, target_mixer;
-    archive.read("mixer", mixer);
-    mixer_->load(mixer);
-    archive.read("target_mixer", target_mixer);
-    target_mixer_->load(target_mixer);
+    read_module(archive, "mixer", *mixer_);
+    read_module(archive, "target_mixer", *target_mixer_);
   }
-  archive.read("optimizer", optimizer);
-  optimizer_->load(optimizer);
+  read_optimizer(archive, "optimizer", *optimizer_);
+  torch::serialize::InputArchive buffer;
   archive.read("buffer", buffer);
   buffer_.load(buffer);
   read_rng(archive, "rng", rng_);
