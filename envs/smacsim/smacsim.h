@@ -115,10 +115,6 @@ class Smacsim final : public Env {
   // Recomputes cached availability after tests edit units.
   void invalidate() { avail_dirty_ = true; }
 
-  int obs_move_feats() const { return 4; }
-  int obs_enemy_feats() const { return enemy_feats_; }
-  int obs_ally_feats() const { return ally_feats_; }
-
  private:
   void build_spec();
   void spawn();

@@ -22,7 +22,6 @@ class MetricsWriter {
 
   void write(const MetricRow& row);
   int64_t rows_written() const { return rows_; }
-  const std::vector<std::string>& columns() const { return columns_; }
 
  private:
   std::vector<std::string> columns_;

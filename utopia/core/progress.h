@@ -20,12 +20,11 @@ struct ProgressOptions {
 class ProgressLine {
  public:
   explicit ProgressLine(ProgressOptions options);
-  // `steps_done_here` and `seconds_here` cover this process only (for SPS and ETA).
+  // `sps` covers this process only; the ETA follows from it.
   void update(int64_t steps, double sps, const std::string& last_eval);
   void finish();
   // Clears a redrawn line before other output goes to stderr.
   void clear();
-  bool interactive() const { return interactive_; }
 
  private:
   ProgressOptions options_;

@@ -7,7 +7,6 @@ namespace utopia::runner {
 
 namespace {
 std::atomic<bool> g_stop{false};
-std::atomic<int> g_signal{0};
 
 void on_signal(int signal) {
   if (g_stop.exchange(true)) {
@@ -15,7 +14,6 @@ void on_signal(int signal) {
     std::signal(signal, SIG_DFL);
     std::raise(signal);
   }
-  g_signal = signal;
 }
 }  // namespace
 
@@ -28,11 +26,5 @@ void install_stop_handlers() {
 }
 
 bool stop_requested() { return g_stop.load(); }
-void request_stop() { g_stop = true; }
-void clear_stop_request() {
-  g_stop = false;
-  g_signal = 0;
-}
-int stop_signal_number() { return g_signal.load(); }
 
 }  // namespace utopia::runner
