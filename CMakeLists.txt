@@ -49,7 +49,13 @@ add_library(utopia_modules STATIC
   modules/recurrent_agent.cpp
   modules/qmix_mixer.cpp
   modules/policy_net.cpp
-  modules/value_normalizer.cpp)
+  modules/value_normalizer.cpp
+  modules/mlp.cpp
+  modules/diffusion_schedule.cpp
+  modules/unet_mlp_denoiser.cpp
+  modules/guidance_model.cpp
+  modules/rssm.cpp
+  modules/two_hot.cpp)
 target_link_libraries(utopia_modules PUBLIC utopia_core ${TORCH_LIBRARIES})
 utopia_warnings(utopia_modules)
 if(UTOPIA_USE_PCH)
@@ -68,6 +74,12 @@ add_library(utopia_lib STATIC
   utopia/algos/mappo/gae.cpp
   utopia/algos/mappo/ppo_loss.cpp
   utopia/algos/mappo/mappo.cpp
+  utopia/algos/action_sampling.cpp
+  utopia/algos/model_based/model_based_options.cpp
+  utopia/algos/model_based/purifier.cpp
+  utopia/algos/model_based/world_model.cpp
+  utopia/algos/model_based/imagination.cpp
+  utopia/algos/model_based/model_based.cpp
   utopia/runner/experiment.cpp
   utopia/runner/episode_runner.cpp
   utopia/runner/checkpoint.cpp

@@ -1,6 +1,7 @@
 #include "utopia/algos/registry.h"
 
 #include "utopia/algos/mappo/mappo.h"
+#include "utopia/algos/model_based/model_based.h"
 #include "utopia/algos/scripted/scripted.h"
 #include "utopia/algos/value_based/qmix.h"
 #include "utopia/core/config.h"
@@ -14,6 +15,12 @@ const std::vector<envs::CatalogEntry>& algorithm_catalog() {
       {"iql", "IQL: independent recurrent Q-learners on the team reward", {}},
       {"mappo", "MAPPO: shared recurrent actor, centralised critic on the state, PPO", {}},
       {"ippo", "IPPO: as MAPPO, each agent's critic on its own observation", {}},
+      {"utopia",
+       "UTOPIA: guided-diffusion purified observations, RSSM world model, PPO in imagination",
+       {}},
+      {"dreamer_ma",
+       "Dreamer-MA: shared observation encoder, concatenated latents, RSSM, PPO in imagination",
+       {}},
       {"heuristic",
        "scripted: keep attacking the nearest visible enemy (walking into range), medivacs heal",
        {}},
@@ -30,6 +37,12 @@ AlgorithmMaker parse_algo_config(ConfigReader& algo_config) {
     MappoOptions options = parse_mappo_options(algo_config, name);
     return [options](const envs::EnvSpec& spec, uint64_t seed) -> std::unique_ptr<Algorithm> {
       return std::make_unique<Mappo>(spec, options, seed);
+    };
+  }
+  if (name == "utopia" || name == "dreamer_ma") {
+    ModelBasedOptions options = parse_model_based_options(algo_config, name);
+    return [options](const envs::EnvSpec& spec, uint64_t seed) -> std::unique_ptr<Algorithm> {
+      return std::make_unique<ModelBased>(spec, options, seed);
     };
   }
   if (name == "random")

@@ -31,6 +31,7 @@ Experiment parse_experiment(const json& input, const std::string& default_name) 
 
   ConfigReader train = root.section("train");
   e.train.env_steps = train.integer("env_steps", e.train.env_steps, 0);
+  e.train.episodes = train.integer("episodes", e.train.episodes, 0);
   e.train.num_envs = static_cast<int>(train.integer("num_envs", e.train.num_envs, 1, 4096));
   e.train.seed =
       static_cast<uint64_t>(train.integer("seed", static_cast<int64_t>(e.train.seed), 0));

@@ -226,9 +226,13 @@ TrainResult train(const Experiment& x, const std::string& run_dir, const Trainer
     }
   };
 
+  auto budget_spent = [&] {
+    return st.env_steps >= x.train.env_steps ||
+           (x.train.episodes > 0 && st.episodes >= x.train.episodes);
+  };
   data::EpisodeBatch batch;
   bool stopped = false;
-  while (st.env_steps < x.train.env_steps) {
+  while (!budget_spent()) {
     if (stop_requested() || (options.stop_when && options.stop_when(st.env_steps))) {
       stopped = true;
       break;
@@ -242,7 +246,7 @@ TrainResult train(const Experiment& x, const std::string& run_dir, const Trainer
       row.add_update(update);
       ++st.updates;
     }
-    after_batch(st.env_steps >= x.train.env_steps);
+    after_batch(budget_spent());
     progress.update(st.env_steps, sps_here(), describe_eval(st.last_eval));
   }
   // A budget of 0 env steps: evaluation only (scripted policies, untrained baselines).
@@ -251,7 +255,7 @@ TrainResult train(const Experiment& x, const std::string& run_dir, const Trainer
   progress.finish();
 
   TrainResult result;
-  result.finished = st.env_steps >= x.train.env_steps;
+  result.finished = budget_spent();
   double wall = wall_before + seconds_here();
   const json& ev = st.last_eval;
   auto eval_value = [&](const char* key) { return ev.is_null() ? json(nullptr) : ev[key]; };

@@ -5,6 +5,7 @@
 
 #include <torch/torch.h>
 
+#include "utopia/algos/action_sampling.h"
 #include "utopia/algos/mappo/gae.h"
 #include "utopia/algos/mappo/ppo_loss.h"
 #include "utopia/algos/serialize.h"
@@ -77,35 +78,8 @@ void Mappo::act(const float* obs, const uint8_t* avail, int num_envs, int64_t /*
         actor_->forward(blob(act_inputs_.data(), {rows, 1, in}, torch::kFloat32), hidden_);
     logits = logits.view({rows, n_actions_}).contiguous();
   }
-  const float* z = logits.data_ptr<float>();
-  actions.resize(static_cast<size_t>(rows));
-  std::vector<double>& p = probs_;
-  p.resize(static_cast<size_t>(n_actions_));
-  for (int64_t r = 0; r < rows; ++r) {
-    const uint8_t* legal = avail + r * n_actions_;
-    const float* zr = z + r * n_actions_;
-    int64_t choice = -1;
-    if (!explore) {
-      for (int64_t a = 0; a < n_actions_; ++a)
-        if (legal[a] && (choice < 0 || zr[a] > zr[choice])) choice = a;
-    } else {  // sample from the masked softmax
-      double top = -1e300, total = 0;
-      for (int64_t a = 0; a < n_actions_; ++a)
-        if (legal[a]) top = std::max(top, static_cast<double>(zr[a]));
-      for (int64_t a = 0; a < n_actions_; ++a)
-        total += p[static_cast<size_t>(a)] = legal[a] ? std::exp(zr[a] - top) : 0.0;
-      double u = std::uniform_real_distribution<double>(0.0, total)(rng_);
-      for (int64_t a = 0; a < n_actions_ && choice < 0; ++a) {
-        if (!legal[a]) continue;
-        u -= p[static_cast<size_t>(a)];
-        if (u <= 0) choice = a;
-      }
-      if (choice < 0)  // rounding: the last legal action
-        for (int64_t a = n_actions_ - 1; a >= 0 && choice < 0; --a)
-          if (legal[a]) choice = a;
-    }
-    actions[static_cast<size_t>(r)] = choice < 0 ? 0 : choice;
-  }
+  choose_masked_actions(logits.data_ptr<float>(), avail, rows, n_actions_, explore, rng_, probs_,
+                        actions);
 }
 
 torch::Tensor Mappo::with_agent_id(const torch::Tensor& per_agent) const {

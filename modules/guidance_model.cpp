@@ -1,0 +1,103 @@
+#include "modules/guidance_model.h"
+
+#include <algorithm>
+
+#include <torch/torch.h>
+
+namespace utopia::modules {
+
+GuidanceModelImpl::GuidanceModelImpl(GuidanceModelOptions o) : options_(o) {
+  std::vector<int64_t> types = o.agent_type;
+  if (types.empty())
+    for (int64_t i = 0; i < o.n_agents; ++i) types.push_back(i);
+  const int64_t n_types = *std::max_element(types.begin(), types.end()) + 1;
+  agent_type_ = register_buffer("agent_type", torch::tensor(types, torch::kInt64));
+  auto logits = torch::zeros({n_types, o.obs_dim, 3});
+  logits.select(2, 0).fill_(o.initial_x_logit);
+  split_logits_ = register_parameter("split_logits", logits);
+  const int64_t n = o.n_agents, joint = o.n_agents * o.n_actions;
+  transition_ = register_module(
+      "transition", Mlp(MlpOptions{o.obs_dim + joint + n, o.obs_dim, o.hidden, 2, true, false}));
+  reward_ = register_module(
+      "reward", Mlp(MlpOptions{n * o.obs_dim + joint, 1, o.hidden, 2, true, false}));
+  value_ = register_module("value", Mlp(MlpOptions{n * o.obs_dim, 1, o.hidden, 2, true, false}));
+}
+
+std::vector<torch::Tensor> GuidanceModelImpl::predictor_parameters() const {
+  std::vector<torch::Tensor> p;
+  for (const auto* m : {&transition_, &reward_, &value_}) {
+    auto q = (*m)->parameters();
+    p.insert(p.end(), q.begin(), q.end());
+  }
+  return p;
+}
+
+torch::Tensor GuidanceModelImpl::agent_weights() const {
+  return torch::softmax(split_logits_, 2).index_select(0, agent_type_);
+}
+
+torch::Tensor GuidanceModelImpl::noise_weight() const {
+  auto w = agent_weights();
+  return w.select(2, 1) + w.select(2, 2);
+}
+
+torch::Tensor GuidanceModelImpl::transition(const torch::Tensor& obs,
+                                            const torch::Tensor& joint_action) {
+  const int64_t b = obs.size(0), n = options_.n_agents;
+  auto id = torch::eye(n).unsqueeze(0).expand({b, n, n});
+  auto a = joint_action.unsqueeze(1).expand({b, n, joint_action.size(1)});
+  return transition_->forward(torch::cat({obs, a, id}, 2));
+}
+
+torch::Tensor GuidanceModelImpl::reward(const torch::Tensor& obs,
+                                        const torch::Tensor& joint_action) {
+  return reward_->forward(torch::cat({obs.flatten(1), joint_action}, 1)).squeeze(1);
+}
+
+torch::Tensor GuidanceModelImpl::value(const torch::Tensor& obs) {
+  return value_->forward(obs.flatten(1)).squeeze(1);
+}
+
+GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
+  GuidanceLosses out;
+  auto mask = in.mask;
+  const auto count = mask.sum().clamp_min(1.0);
+  auto masked_mean = [&](const torch::Tensor& per_row) { return (per_row * mask).sum() / count; };
+
+  // Predictors: accuracy on the full observations.
+  auto t_full = transition(in.obs, in.joint_action);
+  auto r_full = reward(in.obs, in.joint_action);
+  auto v_full = value(in.obs);
+  auto t_loss = masked_mean((t_full - in.next_obs).pow(2).sum({1, 2}));
+  auto r_loss = masked_mean((r_full - in.reward).pow(2));
+  auto v_loss = masked_mean((v_full - in.value_target).pow(2));
+  out.predictors = t_loss + r_loss + v_loss;
+
+  // Split: the divergences of the predictors when a part is dropped, against their
+  // own full-observation outputs held fixed.
+  auto w = agent_weights().unsqueeze(0);  // [1, N, O, 3]
+  auto keep_without_y = w.select(3, 0) + w.select(3, 2);
+  auto keep_without_z = w.select(3, 0) + w.select(3, 1);
+  auto y_term = masked_mean(
+      (transition(keep_without_y * in.obs, in.joint_action) - t_full.detach()).pow(2).sum({1, 2}));
+  auto z_obs = keep_without_z * in.obs;
+  auto z_term = masked_mean((reward(z_obs, in.joint_action) - r_full.detach()).pow(2) +
+                            (value(z_obs) - v_full.detach()).pow(2));
+  auto bottleneck = options_.beta * w.select(3, 0).sum();
+  out.split = y_term + z_term + bottleneck;
+  out.transition = t_loss.item<double>();
+  out.reward = r_loss.item<double>();
+  out.value = v_loss.item<double>();
+  out.bottleneck = bottleneck.item<double>();
+  return out;
+}
+
+torch::Tensor purity_log_prob(const torch::Tensor& x, const torch::Tensor& noise_weight) {
+  return -(noise_weight * x.pow(2)).sum(-1);
+}
+
+torch::Tensor purity_gradient(const torch::Tensor& x, const torch::Tensor& noise_weight) {
+  return -2.0 * noise_weight * x;
+}
+
+}  // namespace utopia::modules

@@ -1,0 +1,81 @@
+// What counts as noise in an observation (the guided model of UTOPIA): a learned
+// soft split of every observation feature f, per agent type, into weights
+// w_x + w_y + w_z = 1 (x relevant, y transition-irrelevant, z reward-irrelevant), and
+// the predictors that train it. On normalised features (mean 0):
+//   x = w_x o,  y = w_y o,  z = w_z o.
+// Predictors, trained for accuracy on full observations against targets that do not
+// depend on the split: T(o_i, a, id) -> o_i' (next normalised obs), R(o_1..o_n, a) -> r,
+// V(o_1..o_n) -> G (discounted return).
+// Split loss (gradient to the split only; the predictors act as fixed critics):
+//   || T((w_x+w_z) o, a) - T(o, a) ||^2                    y does not move the transition
+//   + || R((w_x+w_y) o, a) - R(o, a) ||^2 + || V((w_x+w_y) o) - V(o) ||^2   z: no reward
+//   + beta * sum_f w_x[f]                                   the bottleneck
+// Purity: log p(O=1 | x) = -sum_f (w_y[f] + w_z[f]) x_f^2, gradient -2 (w_y + w_z) x.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <torch/nn/module.h>
+
+#include "modules/mlp.h"
+
+namespace utopia::modules {
+
+struct GuidanceModelOptions {
+  int64_t n_agents = 0;
+  int64_t obs_dim = 0;
+  int64_t n_actions = 0;
+  std::vector<int64_t> agent_type;  // per agent, 0..types-1 (empty: one type per agent id)
+  int64_t hidden = 128;
+  double beta = 1e-2;          // bottleneck weight on sum_f w_x[f]
+  double initial_x_logit = 2.0;  // w_x starts at e^2 / (e^2 + 2) = 0.79: little purification untrained
+};
+
+// One batch of transitions for the guidance model, all features normalised.
+struct GuidanceBatch {
+  torch::Tensor obs;            // [B, N, O]
+  torch::Tensor joint_action;   // [B, N * A] one-hot per agent
+  torch::Tensor next_obs;       // [B, N, O]
+  torch::Tensor reward;         // [B] normalised
+  torch::Tensor value_target;   // [B] normalised discounted return
+  torch::Tensor mask;           // [B] 1 for real steps
+};
+
+struct GuidanceLosses {
+  torch::Tensor predictors;  // trains T, R, V
+  torch::Tensor split;       // trains the split logits only
+  double transition = 0, reward = 0, value = 0, bottleneck = 0;
+};
+
+class GuidanceModelImpl : public torch::nn::Module {
+ public:
+  explicit GuidanceModelImpl(GuidanceModelOptions options);
+
+  // [N, O, 3]: (w_x, w_y, w_z) per agent and feature.
+  torch::Tensor agent_weights() const;
+  // [N, O]: w_y + w_z, the weight of a feature's deviation in the purity.
+  torch::Tensor noise_weight() const;
+  GuidanceLosses losses(const GuidanceBatch& batch);
+
+  std::vector<torch::Tensor> split_parameters() const { return {split_logits_}; }
+  std::vector<torch::Tensor> predictor_parameters() const;
+  const GuidanceModelOptions& options() const { return options_; }
+
+ private:
+  torch::Tensor transition(const torch::Tensor& obs, const torch::Tensor& joint_action);
+  torch::Tensor reward(const torch::Tensor& obs, const torch::Tensor& joint_action);
+  torch::Tensor value(const torch::Tensor& obs);
+
+  GuidanceModelOptions options_;
+  torch::Tensor split_logits_;  // [types, O, 3]
+  torch::Tensor agent_type_;    // [N] int64
+  Mlp transition_{nullptr}, reward_{nullptr}, value_{nullptr};
+};
+TORCH_MODULE(GuidanceModel);
+
+// log p(O=1 | x) = -sum_f w[f] x_f^2 per row, and its gradient -2 w x (x, w broadcast).
+torch::Tensor purity_log_prob(const torch::Tensor& x, const torch::Tensor& noise_weight);
+torch::Tensor purity_gradient(const torch::Tensor& x, const torch::Tensor& noise_weight);
+
+}  // namespace utopia::modules

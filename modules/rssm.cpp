@@ -1,0 +1,116 @@
+#include "modules/rssm.h"
+
+#include <torch/torch.h>
+
+namespace utopia::modules {
+
+namespace {
+LatentStats detached(const LatentStats& s) {
+  return {s.a.detach(), s.b.defined() ? s.b.detach() : s.b};
+}
+}  // namespace
+
+RssmImpl::RssmImpl(RssmOptions o) : options_(o) {
+  const int64_t raw = o.gaussian ? 2 * o.gaussian_dim : o.groups * o.classes;
+  input_ = register_module("input", torch::nn::Linear(stoch_dim() + o.action_dim, o.hidden));
+  input_norm_ =
+      register_module("input_norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({o.hidden})));
+  gru_ = register_module("gru", torch::nn::GRUCell(o.hidden, o.deter));
+  prior_ = register_module("prior", Mlp(MlpOptions{o.deter, raw, o.hidden, 1, true, false}));
+  posterior_ = register_module(
+      "posterior", Mlp(MlpOptions{o.deter + o.embed_dim, raw, o.hidden, 1, true, false}));
+}
+
+int64_t RssmImpl::stoch_dim() const {
+  return options_.gaussian ? options_.gaussian_dim : options_.groups * options_.classes;
+}
+
+torch::Tensor RssmImpl::deter_step(const torch::Tensor& deter, const torch::Tensor& stoch,
+                                   const torch::Tensor& action) {
+  auto x = torch::silu(input_norm_->forward(input_->forward(torch::cat({stoch, action}, -1))));
+  return gru_->forward(x, deter);
+}
+
+LatentStats latent_stats(const torch::Tensor& raw, const RssmOptions& o) {
+  if (o.gaussian) {
+    auto parts = raw.chunk(2, -1);
+    return {parts[0], torch::softplus(parts[1]) + 0.1};
+  }
+  std::vector<int64_t> shape = raw.sizes().vec();
+  shape.back() = o.groups;
+  shape.push_back(o.classes);
+  auto probs = torch::softmax(raw.view(shape), -1);
+  if (o.unimix > 0) probs = (1 - o.unimix) * probs + o.unimix / static_cast<double>(o.classes);
+  return {probs.log(), torch::Tensor()};
+}
+
+LatentStats RssmImpl::prior(const torch::Tensor& deter) {
+  return latent_stats(prior_->forward(deter), options_);
+}
+
+LatentStats RssmImpl::posterior(const torch::Tensor& deter, const torch::Tensor& embed) {
+  return latent_stats(posterior_->forward(torch::cat({deter, embed}, -1)), options_);
+}
+
+torch::Tensor RssmImpl::sample(const LatentStats& s, at::Generator& generator) const {
+  if (options_.gaussian)
+    return s.a + s.b * torch::randn(s.a.sizes(), generator, s.a.options());
+  auto u = torch::rand(s.a.sizes(), generator, s.a.options()).clamp(1e-10, 1.0 - 1e-7);
+  auto index = (s.a - (-u.log()).log()).argmax(-1, /*keepdim=*/true);
+  auto one_hot = torch::zeros_like(s.a).scatter_(-1, index, 1.0);
+  auto probs = s.a.exp();
+  auto straight_through = one_hot + probs - probs.detach();
+  return straight_through.flatten(-2);
+}
+
+RssmSequence RssmImpl::observe(const torch::Tensor& embed, const torch::Tensor& prev_action,
+                               at::Generator& generator) {
+  const int64_t b = embed.size(0), steps = embed.size(1);
+  auto deter = torch::zeros({b, options_.deter}, embed.options());
+  auto stoch = torch::zeros({b, stoch_dim()}, embed.options());
+  std::vector<torch::Tensor> deters, stochs, post_a, post_b, prior_a, prior_b;
+  for (int64_t t = 0; t < steps; ++t) {
+    deter = deter_step(deter, stoch, prev_action.select(1, t));
+    auto p = prior(deter);
+    auto q = posterior(deter, embed.select(1, t));
+    stoch = sample(q, generator);
+    deters.push_back(deter);
+    stochs.push_back(stoch);
+    post_a.push_back(q.a);
+    prior_a.push_back(p.a);
+    if (options_.gaussian) {
+      post_b.push_back(q.b);
+      prior_b.push_back(p.b);
+    }
+  }
+  RssmSequence out;
+  out.deter = torch::stack(deters, 1);
+  out.stoch = torch::stack(stochs, 1);
+  out.posterior.a = torch::stack(post_a, 1);
+  out.prior.a = torch::stack(prior_a, 1);
+  if (options_.gaussian) {
+    out.posterior.b = torch::stack(post_b, 1);
+    out.prior.b = torch::stack(prior_b, 1);
+  }
+  return out;
+}
+
+torch::Tensor latent_kl(const LatentStats& p, const LatentStats& q, bool gaussian) {
+  if (gaussian) {
+    auto var_ratio = (p.b / q.b).pow(2);
+    auto t = ((p.a - q.a) / q.b).pow(2);
+    return (0.5 * (var_ratio + t - 1 - var_ratio.log())).sum(-1);
+  }
+  return (p.a.exp() * (p.a - q.a)).sum({-2, -1});
+}
+
+torch::Tensor kl_loss(const LatentStats& posterior, const LatentStats& prior, bool gaussian,
+                      const KlOptions& o, torch::Tensor* kl) {
+  auto dyn = latent_kl(detached(posterior), prior, gaussian);
+  auto rep = latent_kl(posterior, detached(prior), gaussian);
+  if (kl) *kl = dyn.detach();
+  return o.dynamics_scale * dyn.clamp_min(o.free_bits) +
+         o.representation_scale * rep.clamp_min(o.free_bits);
+}
+
+}  // namespace utopia::modules

@@ -1,0 +1,71 @@
+#include "utopia/algos/model_based/imagination.h"
+
+#include <torch/torch.h>
+
+namespace utopia::algos {
+
+namespace {
+constexpr double kMaskedLogit = -1e10;
+}
+
+torch::Tensor actor_inputs_with_id(const torch::Tensor& observations) {
+  const int64_t n = observations.size(-2);
+  std::vector<int64_t> view(static_cast<size_t>(observations.dim()), 1), size =
+                                                                          observations.sizes().vec();
+  view[view.size() - 2] = n;
+  view.back() = n;
+  size.back() = n;
+  return torch::cat({observations, torch::eye(n).view(view).expand(size)}, -1);
+}
+
+ImaginedBatch imagine(WorldModel& wm, modules::PolicyNet& actor, const ImaginationStart& start,
+                      const ImaginationOptions& o, at::Generator& gen) {
+  torch::NoGradGuard no_grad;
+  const int64_t s = start.deter.size(0), n = wm->shape().n_agents, a = wm->shape().n_actions;
+  auto deter = start.deter, stoch = start.stoch, prev = start.prev_action;
+  auto alive = torch::ones({s});
+  std::vector<torch::Tensor> feats, inputs, blocked, acts, logps, rewards, terms, alives;
+  for (int64_t k = 0; k < o.horizon; ++k) {
+    auto feat = wm->features(deter, stoch);
+    auto in = actor_inputs_with_id(wm->decode(feat));
+    auto available = torch::sigmoid(wm->avail_logits(feat, prev)) > o.avail_threshold;
+    auto none = available.any(-1, /*keepdim=*/true).logical_not();
+    auto unavailable = available.logical_or(none).logical_not();  // none predicted: all allowed
+    auto logits = std::get<0>(actor->forward(in, torch::Tensor())).masked_fill(unavailable,
+                                                                               kMaskedLogit);
+    auto log_probs = torch::log_softmax(logits, -1);
+    auto u = torch::rand(log_probs.sizes(), gen).clamp(1e-10, 1.0 - 1e-7);
+    auto action = (log_probs - (-u.log()).log()).argmax(-1);  // Gumbel-max
+    auto one_hot = one_hot_actions(action, a);
+    auto joint = one_hot.flatten(1);
+    auto reward = wm->reward(feat, joint);
+    deter = wm->rssm->deter_step(deter, stoch, joint);
+    stoch = wm->rssm->sample(wm->rssm->prior(deter), gen);
+    auto next_feat = wm->features(deter, stoch);
+    auto terminal = (torch::sigmoid(wm->cont_logit(next_feat)) < 0.5).to(torch::kFloat32);
+    feats.push_back(feat);
+    inputs.push_back(in);
+    blocked.push_back(unavailable);
+    acts.push_back(action);
+    logps.push_back(log_probs.gather(-1, action.unsqueeze(-1)).squeeze(-1));
+    rewards.push_back(reward);
+    terms.push_back(terminal);
+    alives.push_back(alive);
+    alive = alive * (1 - terminal);
+    prev = one_hot;
+  }
+  feats.push_back(wm->features(deter, stoch));
+  ImaginedBatch out;
+  out.features = torch::stack(feats, 1);
+  out.actor_inputs = torch::stack(inputs, 1);
+  out.unavailable = torch::stack(blocked, 1);
+  out.actions = torch::stack(acts, 1);
+  out.log_probs = torch::stack(logps, 1);
+  out.reward = torch::stack(rewards, 1);
+  out.terminated = torch::stack(terms, 1);
+  out.alive = torch::stack(alives, 1);
+  (void)n;
+  return out;
+}
+
+}  // namespace utopia::algos

@@ -1,0 +1,48 @@
+// Imagined rollouts for behaviour learning (section 5 of the design): from a batch of
+// posterior model states, roll the RSSM prior forward under the current shared
+// policy. Every step decodes each agent's purified observation, masks the policy by
+// the predicted available actions, samples the joint action, and predicts reward and
+// continuation. A trajectory ends at the first step whose predicted continuation
+// is below 0.5 (it is terminal there) or at the horizon (a truncation: bootstrapped).
+#pragma once
+
+#include <cstdint>
+
+#include <ATen/core/Generator.h>
+#include <torch/types.h>
+
+#include "modules/policy_net.h"
+#include "utopia/algos/model_based/world_model.h"
+
+namespace utopia::algos {
+
+struct ImaginationStart {
+  torch::Tensor deter;        // [S, deter]
+  torch::Tensor stoch;        // [S, stoch]
+  torch::Tensor prev_action;  // [S, N, A] one-hot (zeros at an episode's first step)
+};
+
+struct ImaginedBatch {
+  torch::Tensor features;      // [S, H+1, F] model states (the critic's input)
+  torch::Tensor actor_inputs;  // [S, H, N, O+N] decoded observation and agent id
+  torch::Tensor unavailable;   // [S, H, N, A] bool, predicted unavailable actions
+  torch::Tensor actions;       // [S, H, N] int64
+  torch::Tensor log_probs;     // [S, H, N] of the sampled actions under the acting policy
+  torch::Tensor reward;        // [S, H]
+  torch::Tensor terminated;    // [S, H] 1 where the step ends the episode
+  torch::Tensor alive;         // [S, H] 1 for steps inside the trajectory
+};
+
+struct ImaginationOptions {
+  int64_t horizon = 15;
+  double avail_threshold = 0.5;
+};
+
+// Actor inputs: decoded observations [..., N, O] -> [..., N, O+N] with the agent id.
+torch::Tensor actor_inputs_with_id(const torch::Tensor& observations);
+
+ImaginedBatch imagine(WorldModel& world_model, modules::PolicyNet& actor,
+                      const ImaginationStart& start, const ImaginationOptions& options,
+                      at::Generator& generator);
+
+}  // namespace utopia::algos

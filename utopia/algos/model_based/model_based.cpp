@@ -1,0 +1,528 @@
+#include "utopia/algos/model_based/model_based.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <numeric>
+#include <stdexcept>
+
+#include <ATen/CPUGeneratorImpl.h>
+#include <torch/torch.h>
+
+#include "utopia/algos/action_sampling.h"
+#include "utopia/algos/mappo/gae.h"
+#include "utopia/algos/mappo/mappo.h"
+#include "utopia/algos/mappo/ppo_loss.h"
+#include "utopia/algos/serialize.h"
+
+namespace utopia::algos {
+
+namespace {
+
+constexpr double kMaskedLogit = -1e10;
+
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point start) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+}
+
+torch::Tensor blob(const void* data, std::vector<int64_t> sizes, torch::Dtype dtype) {
+  return torch::from_blob(const_cast<void*>(data), sizes, torch::TensorOptions().dtype(dtype));
+}
+
+std::vector<int64_t> agent_types(const envs::EnvSpec& spec) {
+  std::vector<int64_t> types;
+  std::map<std::string, int64_t> index;
+  for (const auto& name : spec.agent_unit_types) {
+    auto it = index.emplace(name, static_cast<int64_t>(index.size())).first;
+    types.push_back(it->second);
+  }
+  return types;  // empty: one type per agent id
+}
+
+torch::Tensor masked_normalize(const torch::Tensor& x, const torch::Tensor& mask) {
+  auto count = mask.sum().clamp_min(1.0);
+  auto mean = (x * mask).sum() / count;
+  auto var = ((x - mean) * mask).pow(2).sum() / count;
+  return (x - mean) / (var.sqrt() + 1e-5);
+}
+
+}  // namespace
+
+ModelBased::ModelBased(const envs::EnvSpec& spec, ModelBasedOptions options, uint64_t seed)
+    : options_(std::move(options)),
+      n_agents_(spec.n_agents),
+      n_actions_(spec.n_actions),
+      obs_dim_(spec.obs_dim),
+      limit_(spec.episode_limit),
+      rng_(seed),
+      generator_(at::make_generator<at::CPUGeneratorImpl>(seed ^ 0x9e3779b97f4a7c15ULL)),
+      replay_({spec.n_agents, spec.obs_dim, spec.state_dim, spec.n_actions, spec.episode_limit},
+              options_.replay_episodes) {
+  const auto& wc = options_.world_model;
+  PurifierShape ps;
+  ps.n_agents = n_agents_;
+  ps.obs_dim = obs_dim_;
+  ps.n_actions = n_actions_;
+  ps.global_context_dim = options_.diffusion.condition_on_global ? wc.deter : 0;
+  ps.agent_type = agent_types(spec);
+  purifier_ = std::make_unique<Purifier>(options_, ps);
+  world_model_ = WorldModel(
+      wc, WorldModelShape{n_agents_, obs_dim_, n_actions_, options_.purifier == "shared_encoder"});
+  const auto& b = options_.behaviour;
+  actor_ = modules::PolicyNet(
+      modules::PolicyNetOptions{obs_dim_ + n_agents_, n_actions_, b.hidden, false, true, 0.01});
+  critic_ = modules::PolicyNet(
+      modules::PolicyNetOptions{world_model_->rssm->feature_dim(), 1, b.hidden, false, true, 1.0});
+  value_norm_ = modules::ValueNormalizer();
+  world_model_optimizer_ = std::make_unique<torch::optim::Adam>(
+      world_model_->parameters(), torch::optim::AdamOptions(wc.lr).eps(1e-8));
+  actor_optimizer_ = std::make_unique<torch::optim::Adam>(
+      actor_->parameters(), torch::optim::AdamOptions(b.lr).eps(1e-5));
+  critic_optimizer_ = std::make_unique<torch::optim::Adam>(
+      critic_->parameters(), torch::optim::AdamOptions(b.critic_lr).eps(1e-5));
+  context_cache_ = torch::zeros({0, limit_ + 1, wc.deter});
+  returns_cache_ = torch::zeros({0, limit_});
+}
+
+int64_t ModelBased::horizon() const {
+  const auto& h = options_.horizon;
+  if (h.mode == "fixed") return h.fixed;
+  if (error_ema_ < 0) return h.min;
+  const double progress = std::clamp(1.0 - error_ema_ / h.error_scale, 0.0, 1.0);
+  return h.min + static_cast<int64_t>(std::llround(progress * static_cast<double>(h.max - h.min)));
+}
+
+void ModelBased::begin_episodes(int num_envs) {
+  act_envs_ = num_envs;
+  act_step_ = 0;
+  deter_ = torch::zeros({num_envs, options_.world_model.deter});
+  stoch_ = torch::zeros({num_envs, world_model_->rssm->stoch_dim()});
+  last_actions_.assign(static_cast<size_t>(num_envs * n_agents_), -1);
+  act_context_.assign(static_cast<size_t>(num_envs * (limit_ + 1) * options_.world_model.deter),
+                      0.0f);
+}
+
+void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64_t env_steps,
+                     bool explore, std::vector<int64_t>& actions) {
+  const auto started = Clock::now();
+  torch::NoGradGuard no_grad;
+  const int64_t e = num_envs, n = n_agents_, deter = options_.world_model.deter;
+  std::vector<float> prev(static_cast<size_t>(e * n * n_actions_), 0.0f);
+  for (size_t r = 0; r < last_actions_.size(); ++r)
+    if (last_actions_[r] >= 0) prev[r * static_cast<size_t>(n_actions_) + static_cast<size_t>(last_actions_[r])] = 1.0f;
+  auto prev_one_hot = blob(prev.data(), {e, n, n_actions_}, torch::kFloat32);
+  auto x0 = purifier_->normalizer()->normalize(blob(obs, {e, n, obs_dim_}, torch::kFloat32));
+  auto h = world_model_->rssm->deter_step(deter_, stoch_, prev_one_hot.flatten(1)).contiguous();
+  if (act_step_ <= limit_) {
+    const float* hp = h.data_ptr<float>();
+    for (int64_t i = 0; i < e; ++i)
+      std::copy(hp + i * deter, hp + (i + 1) * deter,
+                act_context_.begin() + (i * (limit_ + 1) + act_step_) * deter);
+  }
+  auto s_hat = purifier_->purify(x0, purifier_->context(prev_one_hot, h), generator_);
+  auto posterior = world_model_->rssm->posterior(h, world_model_->embed(s_hat));
+  stoch_ = world_model_->rssm->sample(posterior, generator_);
+  deter_ = h;
+  if (explore && env_steps < options_.prefill_steps) {
+    std::vector<float> uniform(static_cast<size_t>(e * n * n_actions_), 0.0f);
+    choose_masked_actions(uniform.data(), avail, e * n, n_actions_, true, rng_, probs_, actions);
+  } else {
+    auto logits =
+        std::get<0>(actor_->forward(actor_inputs_with_id(s_hat), torch::Tensor())).contiguous();
+    choose_masked_actions(logits.data_ptr<float>(), avail, e * n, n_actions_, explore, rng_,
+                          probs_, actions);
+  }
+  std::copy(actions.begin(), actions.end(), last_actions_.begin());
+  ++act_step_;
+  act_seconds_ += ms_since(started) / 1000.0;
+  ++act_calls_;
+}
+
+void ModelBased::observe(const data::EpisodeBatch& batch) {
+  if (batch.n_episodes != act_envs_)
+    throw std::logic_error("ModelBased::observe: the batch does not match the envs acted in");
+  replay_.insert(batch);
+  const int64_t deter = options_.world_model.deter, capacity = replay_.capacity();
+  const int64_t rows_needed = std::min(capacity, inserted_ + batch.n_episodes);
+  if (context_cache_.size(0) < rows_needed) {
+    const int64_t grown = std::min(capacity, std::max(rows_needed, 2 * context_cache_.size(0)));
+    context_cache_ = torch::cat(
+        {context_cache_, torch::zeros({grown - context_cache_.size(0), limit_ + 1, deter})}, 0);
+    returns_cache_ =
+        torch::cat({returns_cache_, torch::zeros({grown - returns_cache_.size(0), limit_})}, 0);
+  }
+  std::vector<int64_t> valid_rows;
+  const double gamma = options_.return_gamma;
+  for (int64_t i = 0; i < batch.n_episodes; ++i) {
+    const int64_t slot = inserted_ % capacity, length = batch.length[static_cast<size_t>(i)];
+    auto src = blob(act_context_.data() + i * (limit_ + 1) * deter, {limit_ + 1, deter},
+                    torch::kFloat32);
+    context_cache_[slot].copy_(src);
+    // Discounted returns of the episode (the guidance V target); a time-limit cut is
+    // the end of the data, not bootstrapped.
+    std::vector<float> g(static_cast<size_t>(limit_), 0.0f);
+    double running = 0;
+    for (int64_t t = length - 1; t >= 0; --t) {
+      const double r = batch.reward[static_cast<size_t>(i * limit_ + t)];
+      running = r + gamma * running;
+      g[static_cast<size_t>(t)] = static_cast<float>(running);
+      reward_sum_sq_ += r * r;
+      return_sum_sq_ += running * running;
+    }
+    reward_count_ += static_cast<double>(length);
+    returns_cache_[slot].copy_(torch::tensor(g));
+    for (int64_t t = 0; t <= length; ++t) valid_rows.push_back(i * (limit_ + 1) + t);
+    new_slots_.push_back(slot);
+    ++inserted_;
+  }
+  auto obs = blob(batch.obs.data(), {batch.n_episodes * (limit_ + 1), n_agents_, obs_dim_},
+                  torch::kFloat32);
+  purifier_->normalizer()->update(obs.index_select(0, torch::tensor(valid_rows, torch::kInt64)));
+}
+
+std::vector<int64_t> ModelBased::sample_slots(int64_t count) {
+  std::vector<int64_t> slots(static_cast<size_t>(replay_.size()));
+  std::iota(slots.begin(), slots.end(), 0);
+  if (static_cast<int64_t>(slots.size()) <= count) return slots;
+  for (int64_t i = 0; i < count; ++i) {  // partial Fisher-Yates
+    std::uniform_int_distribution<int64_t> pick(i, static_cast<int64_t>(slots.size()) - 1);
+    std::swap(slots[static_cast<size_t>(i)], slots[static_cast<size_t>(pick(rng_))]);
+  }
+  slots.resize(static_cast<size_t>(count));
+  return slots;
+}
+
+ModelBased::Sample ModelBased::sample_batch(const std::vector<int64_t>& slots) {
+  Sample s;
+  s.slots = slots;
+  s.data = replay_.gather(slots);
+  const int64_t b = s.data.obs.size(0), steps = s.data.actions.size(1);
+  auto index = torch::tensor(slots, torch::kInt64);
+  s.x0 = purifier_->normalizer()->normalize(s.data.obs);
+  s.valid = torch::cat({torch::ones({b, 1}), s.data.filled}, 1);
+  auto own = one_hot_actions(s.data.actions, n_actions_);
+  auto prev_own = torch::cat({torch::zeros_like(own.slice(1, 0, 1)), own}, 1);
+  auto h = context_cache_.index_select(0, index).slice(1, 0, steps + 1);
+  s.context = purifier_
+                  ->context(prev_own.flatten(0, 1), h.flatten(0, 1))
+                  .view({b, steps + 1, n_agents_, -1});
+  return s;
+}
+
+torch::Tensor ModelBased::purify_valid(const Sample& s) {
+  const int64_t b = s.x0.size(0), l = s.x0.size(1);
+  auto rows = s.valid.flatten().nonzero().squeeze(1);
+  auto x0 = s.x0.flatten(0, 1).index_select(0, rows);
+  auto ctx = s.context.flatten(0, 1).index_select(0, rows);
+  auto out = torch::zeros_like(s.x0.flatten(0, 1));
+  out.index_copy_(0, rows, purifier_->purify(x0, ctx, generator_));
+  return out.view({b, l, n_agents_, obs_dim_});
+}
+
+WorldModelBatch ModelBased::world_model_batch(const Sample& s, const torch::Tensor& s_hat) const {
+  WorldModelBatch w;
+  w.s_hat = s_hat;
+  w.actions = one_hot_actions(s.data.actions, n_actions_);
+  w.reward = s.data.reward;
+  w.terminated = s.data.terminated;
+  w.filled = s.data.filled;
+  w.avail = s.data.avail.to(torch::kFloat32);
+  return w;
+}
+
+modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
+  const int64_t steps = s.data.actions.size(1);
+  modules::GuidanceBatch g;
+  g.obs = s.x0.slice(1, 0, steps).flatten(0, 1);
+  g.next_obs = s.x0.slice(1, 1, steps + 1).flatten(0, 1);
+  g.joint_action = one_hot_actions(s.data.actions, n_actions_).flatten(2).flatten(0, 1);
+  const double reward_scale = std::sqrt(reward_sum_sq_ / std::max(1.0, reward_count_)) + 1e-3;
+  const double return_scale = std::sqrt(return_sum_sq_ / std::max(1.0, reward_count_)) + 1e-3;
+  g.reward = (s.data.reward / reward_scale).flatten();
+  auto index = torch::tensor(s.slots, torch::kInt64);
+  g.value_target = (returns_cache_.index_select(0, index).slice(1, 0, steps) / return_scale).flatten();
+  g.mask = s.data.filled.flatten();
+  // At most batch_rows transitions (and as many observation rows) per step.
+  const int64_t limit = std::max<int64_t>(1, options_.diffusion.batch_rows / n_agents_);
+  auto rows = g.mask.nonzero().squeeze(1);
+  if (rows.size(0) > limit)
+    rows = rows.index_select(0, torch::randperm(rows.size(0), generator_, torch::kInt64).slice(0, 0, limit));
+  for (auto* t : {&g.obs, &g.next_obs, &g.joint_action, &g.reward, &g.value_target, &g.mask})
+    *t = t->index_select(0, rows);
+  return g;
+}
+
+void ModelBased::update_horizon(const std::vector<int64_t>& new_slots) {
+  if (new_slots.empty()) return;
+  std::vector<int64_t> slots(new_slots.end() - std::min<ptrdiff_t>(
+                                                   static_cast<ptrdiff_t>(new_slots.size()),
+                                                   options_.world_model.batch_size),
+                             new_slots.end());
+  std::sort(slots.begin(), slots.end());
+  slots.erase(std::unique(slots.begin(), slots.end()), slots.end());
+  Sample s = sample_batch(slots);
+  const double error = world_model_->one_step_error(world_model_batch(s, purify_valid(s)), generator_);
+  const double k = options_.world_model.eval_error_ema;
+  error_ema_ = error_ema_ < 0 ? error : k * error_ema_ + (1 - k) * error;
+}
+
+MetricRow ModelBased::model_update(ImaginationStart& starts) {
+  MetricRow m;
+  Sample s = sample_batch(sample_slots(options_.world_model.batch_size));
+  auto t0 = Clock::now();
+  {
+    // Observation rows for the denoiser: the valid ones, at most batch_rows / N of them.
+    auto rows = s.valid.flatten().nonzero().squeeze(1);
+    const int64_t limit = std::max<int64_t>(1, options_.diffusion.batch_rows / n_agents_);
+    if (rows.size(0) > limit)
+      rows = rows.index_select(
+          0, torch::randperm(rows.size(0), generator_, torch::kInt64).slice(0, 0, limit));
+    auto x0 = s.x0.flatten(0, 1).index_select(0, rows);
+    auto ctx = s.context.flatten(0, 1).index_select(0, rows);
+    for (const auto& [k, v] : purifier_->train_step(x0, ctx, guidance_batch(s), generator_)) m[k] = v;
+  }
+  m["time/diffusion_guidance_ms"] = ms_since(t0);
+  t0 = Clock::now();
+  auto s_hat = purify_valid(s);
+  m["time/purify_ms"] = ms_since(t0);
+  t0 = Clock::now();
+  WorldModelPass pass = world_model_->pass(world_model_batch(s, s_hat), generator_);
+  world_model_optimizer_->zero_grad();
+  pass.loss.backward();
+  m["world_model/grad_norm"] = torch::nn::utils::clip_grad_norm_(world_model_->parameters(),
+                                                                 options_.world_model.grad_clip);
+  world_model_optimizer_->step();
+  m["world_model/loss"] = pass.loss.item<double>();
+  for (const auto& [k, v] : pass.metrics) m[k] = v;
+  m["time/world_model_ms"] = ms_since(t0);
+  {
+    torch::NoGradGuard no_grad;
+    // Refresh the context cache where the pass saw an observation.
+    const int64_t l = pass.sequence.deter.size(1);
+    auto index = torch::tensor(s.slots, torch::kInt64);
+    auto cached = context_cache_.index_select(0, index);
+    auto valid = pass.valid.unsqueeze(2);
+    cached.slice(1, 0, l).copy_(valid * pass.sequence.deter +
+                                (1 - valid) * cached.slice(1, 0, l));
+    context_cache_.index_copy_(0, index, cached);
+    // Imagination starts: non-terminal posterior states, drawn with replacement.
+    auto candidates = (pass.valid * pass.cont_target).flatten().nonzero().squeeze(1);
+    auto pick = candidates.index_select(
+        0, torch::randint(0, candidates.size(0), {options_.behaviour.starts}, generator_,
+                          torch::kInt64));
+    starts.deter = pass.sequence.deter.flatten(0, 1).index_select(0, pick);
+    starts.stoch = pass.sequence.stoch.flatten(0, 1).index_select(0, pick);
+    starts.prev_action =
+        pass.prev_action.flatten(0, 1).index_select(0, pick).view({-1, n_agents_, n_actions_});
+  }
+  ++model_updates_;
+  return m;
+}
+
+MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
+  MetricRow m;
+  const auto& b = options_.behaviour;
+  auto t0 = Clock::now();
+  const int64_t horizon_now = horizon();
+  ImaginedBatch ib =
+      imagine(world_model_, actor_, starts, {horizon_now, b.avail_threshold}, generator_);
+  m["time/imagination_ms"] = ms_since(t0);
+  t0 = Clock::now();
+  torch::Tensor advantages, returns, old_values, policy_mask;
+  {
+    torch::NoGradGuard no_grad;
+    auto raw = std::get<0>(critic_->forward(ib.features, torch::Tensor())).squeeze(-1);  // [S, H+1]
+    auto values = value_norm_->denormalize(raw);
+    advantages = gae_advantages(ib.reward, ib.terminated, ib.alive, values, b.gamma, b.gae_lambda);
+    returns = advantages + values.slice(1, 0, horizon_now);
+    value_norm_->update(returns, ib.alive);
+    m["imagination/return"] = (returns.select(1, 0)).mean().item<double>();
+    m["imagination/length"] = ib.alive.sum(1).mean().item<double>();
+    m["imagination/reward"] = ((ib.reward * ib.alive).sum() / ib.alive.sum().clamp_min(1)).item<double>();
+    returns = value_norm_->normalize(returns);
+    old_values = raw.slice(1, 0, horizon_now);
+    advantages = masked_normalize(advantages, ib.alive);
+    policy_mask = active_agent_mask(ib.unavailable.logical_not()) * ib.alive.unsqueeze(2);
+  }
+  m["imagination/horizon"] = static_cast<double>(horizon_now);
+  const bool ppo = b.algo == "ppo";
+  const int64_t s = ib.actions.size(0), epochs = ppo ? b.epochs : 1,
+                groups = ppo ? std::min(b.minibatches, s) : 1;
+  PpoLossOptions loss_options{ppo ? b.clip : 1e9, ppo ? b.clip : 1e9, 10.0};
+  MetricRow sums;
+  int64_t count = 0;
+  for (int64_t epoch = 0; epoch < epochs; ++epoch) {
+    auto order = torch::randperm(s, generator_, torch::kInt64);
+    for (int64_t g = 0; g < groups; ++g) {
+      auto idx = order.slice(0, g * s / groups, (g + 1) * s / groups);
+      auto logits = std::get<0>(actor_->forward(ib.actor_inputs.index_select(0, idx), torch::Tensor()));
+      auto log_probs_all =
+          torch::log_softmax(logits.masked_fill(ib.unavailable.index_select(0, idx), kMaskedLogit), -1);
+      PpoLossInput in;
+      in.log_probs = log_probs_all.gather(-1, ib.actions.index_select(0, idx).unsqueeze(-1)).squeeze(-1);
+      in.entropy = -(log_probs_all.exp() * log_probs_all).sum(-1);
+      in.old_log_probs = ppo ? ib.log_probs.index_select(0, idx) : in.log_probs.detach();
+      in.advantages = advantages.index_select(0, idx).unsqueeze(2).expand_as(in.log_probs);
+      in.policy_mask = policy_mask.index_select(0, idx);
+      in.values = std::get<0>(critic_->forward(
+                                  ib.features.index_select(0, idx).slice(1, 0, horizon_now),
+                                  torch::Tensor()))
+                      .squeeze(-1);
+      in.old_values = old_values.index_select(0, idx);
+      in.returns = returns.index_select(0, idx);
+      in.value_mask = ib.alive.index_select(0, idx);
+      PpoLosses losses = ppo_losses(in, loss_options);
+      actor_optimizer_->zero_grad();
+      (losses.policy - b.entropy_coef * losses.entropy).backward();
+      torch::nn::utils::clip_grad_norm_(actor_->parameters(), b.grad_clip);
+      actor_optimizer_->step();
+      critic_optimizer_->zero_grad();
+      losses.value.backward();
+      torch::nn::utils::clip_grad_norm_(critic_->parameters(), b.grad_clip);
+      critic_optimizer_->step();
+      sums["losses/policy_loss"] += losses.policy.item<double>();
+      sums["losses/value_loss"] += losses.value.item<double>();
+      sums["losses/entropy"] += losses.entropy.item<double>();
+      sums["losses/approx_kl"] += losses.approx_kl;
+      sums["losses/clipfrac"] += losses.clipfrac;
+      ++count;
+    }
+  }
+  for (const auto& [k, v] : sums) m[k] = v / static_cast<double>(count);
+  m["time/behaviour_ms"] = ms_since(t0);
+  ++behaviour_updates_;
+  return m;
+}
+
+std::vector<MetricRow> ModelBased::train(int64_t env_steps, int64_t /*episodes*/) {
+  const int64_t new_steps = env_steps - last_env_steps_;
+  last_env_steps_ = env_steps;
+  std::vector<MetricRow> rows;
+  if (env_steps < options_.prefill_steps || replay_.size() == 0) {
+    new_slots_.clear();
+    return rows;
+  }
+  model_credit_ += static_cast<double>(new_steps) * options_.model_updates_per_step;
+  behaviour_credit_ += static_cast<double>(new_steps) * options_.behaviour_updates_per_step;
+  const auto n_model = static_cast<int64_t>(std::floor(model_credit_));
+  if (n_model == 0) return rows;  // behaviour phases wait for a world-model pass
+  model_credit_ -= static_cast<double>(n_model);
+  const auto n_behaviour = static_cast<int64_t>(std::floor(behaviour_credit_));
+  behaviour_credit_ -= static_cast<double>(n_behaviour);
+  if (options_.horizon.mode == "dynamic") {
+    auto t0 = Clock::now();
+    update_horizon(new_slots_);
+    MetricRow h;
+    h["time/horizon_eval_ms"] = ms_since(t0);
+    h["world_model/heldout_error"] = error_ema_;
+    rows.push_back(h);
+  }
+  new_slots_.clear();
+  for (int64_t i = 0; i < n_model; ++i) {
+    ImaginationStart starts;
+    rows.push_back(model_update(starts));
+    const int64_t phases = n_behaviour * (i + 1) / n_model - n_behaviour * i / n_model;
+    for (int64_t k = 0; k < phases; ++k) rows.push_back(behaviour_update(starts));
+  }
+  if (act_calls_ > 0) {
+    rows.front()["time/act_ms"] = 1000.0 * act_seconds_ / static_cast<double>(act_calls_);
+    act_seconds_ = 0;
+    act_calls_ = 0;
+  }
+  return rows;
+}
+
+std::vector<std::string> ModelBased::metric_names() const {
+  std::vector<std::string> names = {
+      "world_model/loss",        "world_model/decoder_loss", "world_model/reward_loss",
+      "world_model/cont_loss",   "world_model/avail_loss",   "world_model/kl",
+      "world_model/grad_norm",   "world_model/heldout_error", "imagination/horizon",
+      "imagination/length",      "imagination/return",       "imagination/reward",
+      "losses/policy_loss",      "losses/value_loss",        "losses/entropy",
+      "losses/approx_kl",        "losses/clipfrac",          "time/act_ms",
+      "time/diffusion_guidance_ms", "time/purify_ms",        "time/world_model_ms",
+      "time/imagination_ms",     "time/behaviour_ms",        "time/horizon_eval_ms"};
+  if (purifier_->uses_diffusion() || options_.purifier == "vae_shared")
+    names.push_back("diffusion/loss");
+  if (options_.purifier == "guided_diffusion")
+    for (const char* n : {"guidance/transition_loss", "guidance/reward_loss", "guidance/value_loss",
+                          "guidance/split_loss", "guidance/mean_w_x"})
+      names.emplace_back(n);
+  return names;
+}
+
+std::vector<std::pair<std::string, torch::nn::Module*>> ModelBased::all_modules() const {
+  auto out = purifier_->modules();
+  for (const auto& [name, m] : std::initializer_list<std::pair<const char*, const torch::nn::Module*>>{
+           {"world_model", world_model_.get()},
+           {"actor", actor_.get()},
+           {"critic", critic_.get()},
+           {"value_norm", value_norm_.get()}})
+    out.emplace_back(name, const_cast<torch::nn::Module*>(m));
+  return out;
+}
+
+std::vector<std::pair<std::string, torch::optim::Optimizer*>> ModelBased::all_optimizers() const {
+  auto out = purifier_->optimizers();
+  out.emplace_back("world_model_optimizer", world_model_optimizer_.get());
+  out.emplace_back("actor_optimizer", actor_optimizer_.get());
+  out.emplace_back("critic_optimizer", critic_optimizer_.get());
+  return out;
+}
+
+void ModelBased::save(torch::serialize::OutputArchive& archive) const {
+  for (const auto& [name, module] : all_modules()) write_module(archive, name, *module);
+  for (const auto& [name, optimizer] : all_optimizers())
+    write_optimizer(archive, name, *optimizer);
+  torch::serialize::OutputArchive replay;
+  replay_.save(replay);
+  archive.write("replay", replay);
+  archive.write("context_cache", context_cache_);
+  archive.write("returns_cache", returns_cache_);
+  write_rng(archive, "rng", rng_);
+  archive.write("generator", generator_.get_state());
+  archive.write("counters", torch::tensor({inserted_, last_env_steps_, model_updates_,
+                                           behaviour_updates_}, torch::kInt64));
+  archive.write("reals", torch::tensor({reward_sum_sq_, return_sum_sq_, reward_count_,
+                                        model_credit_, behaviour_credit_, error_ema_},
+                                       torch::kFloat64));
+}
+
+void ModelBased::load(torch::serialize::InputArchive& archive) {
+  for (const auto& [name, module] : all_modules()) read_module(archive, name, *module);
+  for (const auto& [name, optimizer] : all_optimizers()) read_optimizer(archive, name, *optimizer);
+  torch::serialize::InputArchive replay;
+  archive.read("replay", replay);
+  replay_.load(replay);
+  archive.read("context_cache", context_cache_);
+  archive.read("returns_cache", returns_cache_);
+  read_rng(archive, "rng", rng_);
+  torch::Tensor state, counters, reals;
+  archive.read("generator", state);
+  generator_.set_state(state);
+  archive.read("counters", counters);
+  archive.read("reals", reals);
+  auto c = counters.accessor<int64_t, 1>();
+  inserted_ = c[0];
+  last_env_steps_ = c[1];
+  model_updates_ = c[2];
+  behaviour_updates_ = c[3];
+  auto r = reals.accessor<double, 1>();
+  reward_sum_sq_ = r[0];
+  return_sum_sq_ = r[1];
+  reward_count_ = r[2];
+  model_credit_ = r[3];
+  behaviour_credit_ = r[4];
+  error_ema_ = r[5];
+  new_slots_.clear();
+}
+
+std::vector<float> ModelBased::parameter_snapshot() const {
+  std::vector<float> out;
+  for (const auto& [name, module] : all_modules()) append_parameters(*module, out);
+  return out;
+}
+
+}  // namespace utopia::algos

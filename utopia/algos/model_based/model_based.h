@@ -1,0 +1,104 @@
+// UTOPIA and Dreamer-MA (and the paper's Table 1 variants): one learner whose
+// switches are ModelBasedOptions. Each training round after new episodes:
+//   1. world-model step(s): sample whole episodes from replay; purify every row in one
+//      batched call (context: last action, agent id and the model state h_t cached in
+//      replay from acting time, refreshed whenever the world model passes over that
+//      step); one gradient step each for the denoiser (or VAE), the guidance model
+//      and the world model on the purified sequences;
+//   2. behaviour phase(s): imagine from that pass's posterior states and update the
+//      shared actor and the centralised critic by PPO (or Dreamer's actor-critic).
+// Acting: h_t = GRU(h_{t-1}, z_{t-1}, a_{t-1}); purify o_t with h_t as context; the
+// posterior z_t from the embedded purified state; a_i ~ pi(. | o^_i, id) under the
+// true availability mask. The first `prefill_steps` env steps act uniformly at random.
+//
+// Index convention: the design's "h^{t-1}" (the state summarising s^_{t-1}) is the
+// RSSM's deterministic state h_t computed from (h_{t-1}, z_{t-1}, a_{t-1}) before o_t
+// is seen; the first step uses the zero state and a zero action, in acting and training.
+#pragma once
+
+#include <memory>
+#include <random>
+
+#include <ATen/core/Generator.h>
+#include <torch/optim/adam.h>
+
+#include "envs/env.h"
+#include "modules/policy_net.h"
+#include "modules/value_normalizer.h"
+#include "utopia/algos/algorithm.h"
+#include "utopia/algos/model_based/imagination.h"
+#include "utopia/algos/model_based/model_based_options.h"
+#include "utopia/algos/model_based/purifier.h"
+#include "utopia/algos/model_based/world_model.h"
+#include "utopia/data/episode_buffer.h"
+
+namespace utopia::algos {
+
+class ModelBased final : public Algorithm {
+ public:
+  ModelBased(const envs::EnvSpec& spec, ModelBasedOptions options, uint64_t seed);
+
+  void begin_episodes(int num_envs) override;
+  void act(const float* obs, const uint8_t* avail, int num_envs, int64_t env_steps, bool explore,
+           std::vector<int64_t>& actions) override;
+  void observe(const data::EpisodeBatch& batch) override;
+  std::vector<MetricRow> train(int64_t env_steps, int64_t episodes) override;
+  std::vector<std::string> metric_names() const override;
+  void save(torch::serialize::OutputArchive& archive) const override;
+  void load(torch::serialize::InputArchive& archive) override;
+  std::vector<float> parameter_snapshot() const override;
+
+  // For inspect-filter and tests.
+  Purifier& purifier() { return *purifier_; }
+  const ModelBasedOptions& options() const { return options_; }
+  int64_t horizon() const;
+  int64_t replay_size() const { return replay_.size(); }
+
+ private:
+  struct Sample {
+    std::vector<int64_t> slots;
+    data::EpisodeTensors data;
+    torch::Tensor x0, context, valid;  // normalised obs [B, T+1, N, O], [B, T+1, N, C], [B, T+1]
+  };
+  Sample sample_batch(const std::vector<int64_t>& slots);
+  std::vector<int64_t> sample_slots(int64_t count);
+  torch::Tensor purify_valid(const Sample& s);  // [B, T+1, N, O]
+  WorldModelBatch world_model_batch(const Sample& s, const torch::Tensor& s_hat) const;
+  modules::GuidanceBatch guidance_batch(const Sample& s);
+  MetricRow model_update(ImaginationStart& starts);
+  MetricRow behaviour_update(const ImaginationStart& starts);
+  void update_horizon(const std::vector<int64_t>& new_slots);
+  // Non-const pointers: save() and parameter_snapshot() only read through them.
+  std::vector<std::pair<std::string, torch::nn::Module*>> all_modules() const;
+  std::vector<std::pair<std::string, torch::optim::Optimizer*>> all_optimizers() const;
+
+  ModelBasedOptions options_;
+  int64_t n_agents_, n_actions_, obs_dim_, limit_;
+  std::unique_ptr<Purifier> purifier_;
+  WorldModel world_model_{nullptr};
+  modules::PolicyNet actor_{nullptr}, critic_{nullptr};
+  modules::ValueNormalizer value_norm_{nullptr};
+  std::unique_ptr<torch::optim::Adam> world_model_optimizer_, actor_optimizer_, critic_optimizer_;
+  std::mt19937_64 rng_;       // acting, replay sampling
+  at::Generator generator_;   // every torch sampling op
+  data::EpisodeBuffer replay_;
+  torch::Tensor context_cache_;  // [capacity, T+1, deter]: h_t at acting time, refreshed by passes
+  torch::Tensor returns_cache_;  // [capacity, T]: discounted returns (the guidance V target)
+  int64_t inserted_ = 0;         // episodes ever inserted (slot = inserted % capacity)
+  std::vector<int64_t> new_slots_;
+  double reward_sum_sq_ = 0, return_sum_sq_ = 0, reward_count_ = 0;  // guidance target scales
+  double model_credit_ = 0, behaviour_credit_ = 0;
+  int64_t last_env_steps_ = 0, model_updates_ = 0, behaviour_updates_ = 0;
+  double error_ema_ = -1;  // held-out one-step error, < 0 before the first measurement
+  double act_seconds_ = 0;
+  int64_t act_calls_ = 0;
+  // Acting state per env.
+  torch::Tensor deter_, stoch_;
+  std::vector<int64_t> last_actions_;
+  std::vector<float> act_context_;  // [num_envs, T+1, deter] h_t as acted on
+  int64_t act_step_ = 0;
+  int act_envs_ = 0;
+  std::vector<double> probs_;
+};
+
+}  // namespace utopia::algos

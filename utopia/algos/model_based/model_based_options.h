@@ -1,0 +1,105 @@
+// Options of the model-based learners (UTOPIA, Dreamer-MA and the paper's ablations:
+// one code path, these switches). Defaults follow ../shared/design/utopia-algorithm.md,
+// sized for a CPU where DreamerV3's sizes would not train in useful time:
+// GRU 128 (DreamerV3 512+), 16 x 16 latents (32 x 32), 256 imagination starts (1024),
+// 5 guided reverse steps (D = 20, purify_from 5).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace utopia {
+class ConfigReader;
+}
+
+namespace utopia::algos {
+
+struct DiffusionConfig {
+  int64_t steps = 20;               // D
+  std::string schedule = "cosine";  // "cosine" | "linear"
+  int64_t purify_from = 5;          // d*: the real observation is noised to this step
+  std::string sampler = "ddpm";     // "ddpm" | "ddim" (deterministic, ddim_steps jumps)
+  int64_t ddim_steps = 3;
+  std::vector<int64_t> widths = {128, 64};
+  bool condition_on_global = true;  // context includes the RSSM state h (else own last action and id only)
+  double lr = 1e-3;
+  int64_t batch_rows = 1024;        // observation rows per diffusion/guidance step
+};
+
+struct GuidanceConfig {
+  double scale = 10.0;
+  std::string step = "first_order";  // "first_order": mu + s Sigma g(mu) | "exact": mu / (1 + 2 s w Sigma)
+  double beta = 1e-2;                // bottleneck on sum_f w_x[f]
+  int64_t hidden = 128;
+  double lr = 1e-3;        // predictors
+  double split_lr = 1e-2;  // split logits
+};
+
+struct WorldModelConfig {
+  int64_t deter = 128;
+  int64_t hidden = 128;
+  int64_t groups = 16;
+  int64_t classes = 16;
+  bool gaussian = false;
+  int64_t gaussian_dim = 32;
+  int64_t embed = 128;
+  double unimix = 0.01;
+  double kl_dynamics = 0.5;
+  double kl_representation = 0.1;
+  double free_bits = 1.0;
+  std::string reward_head = "two_hot";  // "two_hot" (symlog) | "mse"
+  double lr = 3e-4;
+  double grad_clip = 1000.0;
+  int64_t batch_size = 16;  // episodes per world-model step (whole episodes, cut to the longest)
+  double eval_error_ema = 0.9;  // smoothing of the held-out one-step error (dynamic horizon)
+};
+
+struct HorizonConfig {
+  std::string mode = "dynamic";  // "dynamic" | "fixed"
+  int64_t min = 5;
+  int64_t max = 50;
+  int64_t fixed = 15;
+  // Dynamic rule: H = min + (max - min) * clamp(1 - error / error_scale, 0, 1), with error
+  // the held-out one-step error of the decoded purified observation relative to its variance.
+  double error_scale = 0.5;
+};
+
+struct BehaviourConfig {
+  std::string algo = "ppo";  // "ppo" | "actor_critic" (Dreamer-style REINFORCE on lambda-returns)
+  int64_t starts = 256;      // imagined trajectories per behaviour phase
+  int64_t epochs = 4;
+  int64_t minibatches = 4;
+  double clip = 0.2;
+  double entropy_coef = 1e-2;
+  double gamma = 0.99;
+  double gae_lambda = 0.95;
+  double lr = 5e-4;
+  double critic_lr = 5e-4;
+  int64_t hidden = 128;
+  double grad_clip = 10.0;
+  double avail_threshold = 0.5;  // predicted availability above this is available
+};
+
+struct ModelBasedOptions {
+  // "guided_diffusion" (UTOPIA) | "diffusion" (no guidance) | "vae_shared" |
+  // "shared_encoder" (Dreamer-MA: per-agent shared encoder, no purification) | "identity".
+  std::string purifier = "guided_diffusion";
+  DiffusionConfig diffusion;
+  GuidanceConfig guidance;
+  WorldModelConfig world_model;
+  HorizonConfig horizon;
+  BehaviourConfig behaviour;
+  int64_t vae_latent = 16;   // vae_shared: latent size per agent
+  double vae_beta = 1.0;
+  int64_t prefill_steps = 5000;          // uniform random actions before learning starts
+  double model_updates_per_step = 0.0625;  // world-model (+ diffusion, guidance) steps per env step
+  double behaviour_updates_per_step = 0.0625;  // behaviour phases per env step
+  int64_t replay_episodes = 5000;
+  double return_gamma = 0.99;  // the guidance V target
+};
+
+// Reads the `algo` section for `name` ("utopia" or "dreamer_ma").
+ModelBasedOptions parse_model_based_options(ConfigReader& config, const std::string& name);
+
+}  // namespace utopia::algos
