@@ -55,7 +55,8 @@ add_library(utopia_modules STATIC
   modules/unet_mlp_denoiser.cpp
   modules/guidance_model.cpp
   modules/rssm.cpp
-  modules/two_hot.cpp)
+  modules/two_hot.cpp
+  modules/guided_sampling.cpp)
 target_link_libraries(utopia_modules PUBLIC utopia_core ${TORCH_LIBRARIES})
 utopia_warnings(utopia_modules)
 if(UTOPIA_USE_PCH)

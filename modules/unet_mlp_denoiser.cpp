@@ -43,7 +43,7 @@ UNetMlpDenoiserImpl::UNetMlpDenoiserImpl(UNetMlpOptions o) : options_(o) {
   frequencies_ = register_buffer("frequencies", torch::tensor(f));
   time1_ = register_module("time1", torch::nn::Linear(2 * half + o.context_dim, o.condition_dim));
   time2_ = register_module("time2", torch::nn::Linear(o.condition_dim, o.condition_dim));
-  in_ = register_module("in", torch::nn::Linear(o.data_dim, o.widths[0]));
+  in_ = register_module("input", torch::nn::Linear(o.data_dim, o.widths[0]));
   for (size_t i = 0; i < o.widths.size(); ++i) {
     const int64_t from = o.widths[i], to = o.widths[i + 1 < o.widths.size() ? i + 1 : i];
     down_.push_back(register_module("down" + std::to_string(i),

@@ -5,6 +5,8 @@
 
 #include <torch/torch.h>
 
+#include "modules/guided_sampling.h"
+
 namespace utopia::algos {
 
 ObsNormalizerImpl::ObsNormalizerImpl(int64_t n_agents, int64_t obs_dim,
@@ -109,44 +111,16 @@ torch::Tensor Purifier::purify(const torch::Tensor& x0, const torch::Tensor& con
   auto eps = torch::randn(rows.sizes(), generator, rows.options());
   auto start = torch::full({r * n}, purify_from, torch::kInt64);
   auto x = schedule_.q_sample(rows, start, eps);
-  x = options_.diffusion.sampler == "ddim"
-          ? reverse_ddim(x, ctx, purify_from, scale, nw)
-          : reverse_ddpm(x, ctx, generator, purify_from, scale, nw);
+  modules::GuidedSamplingOptions g;
+  g.scale = scale;
+  g.exact = options_.guidance.step == "exact";
+  g.ddim = options_.diffusion.sampler == "ddim";
+  g.ddim_steps = options_.diffusion.ddim_steps;
+  auto eps_fn = [&](const torch::Tensor& xd, int64_t d) {
+    return denoiser_->forward(xd, torch::full({xd.size(0)}, d, torch::kInt64), ctx);
+  };
+  x = modules::guided_reverse(schedule_, eps_fn, x, purify_from, nw, g, generator);
   return x.view({r, n, o});
-}
-
-torch::Tensor Purifier::reverse_ddpm(torch::Tensor x, const torch::Tensor& ctx, at::Generator& gen,
-                                     int64_t from, double scale, const torch::Tensor& nw) {
-  const bool exact = options_.guidance.step == "exact";
-  for (int64_t d = from; d >= 1; --d) {
-    auto eps = denoiser_->forward(x, torch::full({x.size(0)}, d, torch::kInt64), ctx);
-    auto mean = schedule_.ddpm_mean(x, eps, d);
-    const double var = schedule_.posterior_variance(d);
-    if (scale > 0 && var > 0)
-      mean = exact ? mean / (1.0 + 2.0 * scale * var * nw)
-                   : mean + scale * var * modules::purity_gradient(mean, nw);
-    x = d > 1 ? mean + std::sqrt(var) * torch::randn(x.sizes(), gen, x.options()) : mean;
-  }
-  return x;
-}
-
-torch::Tensor Purifier::reverse_ddim(torch::Tensor x, const torch::Tensor& ctx, int64_t from,
-                                     double scale, const torch::Tensor& nw) {
-  const bool exact = options_.guidance.step == "exact";
-  const auto steps = modules::DiffusionSchedule::respaced(from, options_.diffusion.ddim_steps);
-  for (size_t k = 0; k + 1 < steps.size(); ++k) {
-    const int64_t d = steps[k], to = steps[k + 1];
-    auto eps = denoiser_->forward(x, torch::full({x.size(0)}, d, torch::kInt64), ctx);
-    const double ab = schedule_.alpha_bar(d), ab_to = schedule_.alpha_bar(to);
-    if (scale > 0 && !exact)  // score form of the shift (guided-diffusion's condition_score)
-      eps = eps - std::sqrt(1.0 - ab) * scale * modules::purity_gradient(x, nw);
-    x = schedule_.ddim_step(x, eps, d, to);
-    if (scale > 0 && exact) {  // the variance a DDPM jump from d to `to` would have
-      const double var = (1.0 - ab_to) / (1.0 - ab) * (1.0 - ab / ab_to);
-      x = x / (1.0 + 2.0 * scale * var * nw);
-    }
-  }
-  return x;
 }
 
 MetricRow Purifier::train_step(const torch::Tensor& x0, const torch::Tensor& context,

@@ -74,11 +74,6 @@ class Purifier {
   std::vector<std::pair<std::string, torch::optim::Optimizer*>> optimizers();
 
  private:
-  torch::Tensor reverse_ddpm(torch::Tensor x, const torch::Tensor& context, at::Generator& gen,
-                             int64_t from, double scale, const torch::Tensor& noise_weight);
-  torch::Tensor reverse_ddim(torch::Tensor x, const torch::Tensor& context, int64_t from,
-                             double scale, const torch::Tensor& noise_weight);
-
   ModelBasedOptions options_;
   PurifierShape shape_;
   modules::DiffusionSchedule schedule_;

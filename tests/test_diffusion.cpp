@@ -1,0 +1,158 @@
+// The diffusion parts of UTOPIA against hand-computed values: the noise schedules,
+// the reverse steps, a denoiser that learns a 2-D Gaussian mixture, the purity
+// gradient against finite differences, and guided sampling with a hand-set split.
+#include <cmath>
+
+#include <ATen/CPUGeneratorImpl.h>
+#include <catch2/catch.hpp>
+#include <torch/torch.h>
+
+#include "modules/diffusion_schedule.h"
+#include "modules/guidance_model.h"
+#include "modules/guided_sampling.h"
+#include "modules/unet_mlp_denoiser.h"
+
+using namespace utopia;
+using modules::BetaSchedule;
+using modules::DiffusionSchedule;
+
+TEST_CASE("cosine and linear schedules match hand-computed alpha_bar", "[modules][diffusion]") {
+  // cosine, D = 20: alpha_bar(d) = f(d) / f(0), f(t) = cos^2(((t/20 + 0.008) / 1.008) pi/2),
+  // while no beta is capped; beta_20 = min(1 - f(20)/f(19), 0.999) = 0.999.
+  DiffusionSchedule cosine(20, BetaSchedule::cosine);
+  REQUIRE(cosine.alpha_bar(0) == 1.0);
+  REQUIRE(cosine.alpha_bar(1) == Approx(0.992007279).epsilon(1e-8));
+  REQUIRE(cosine.alpha_bar(5) == Approx(0.847012161).epsilon(1e-8));
+  REQUIRE(cosine.alpha_bar(10) == Approx(0.493843590).epsilon(1e-8));
+  REQUIRE(cosine.alpha_bar(19) == Approx(0.006059645).epsilon(1e-6));
+  REQUIRE(cosine.beta(20) == Approx(0.999));
+  REQUIRE(cosine.alpha_bar(20) == Approx(0.006059645 * 0.001).epsilon(1e-5));
+  // linear, D = 20: beta from 1e-4 * 50 = 0.005 to 0.02 * 50 = 1.0 (capped at 0.999).
+  DiffusionSchedule linear(20, BetaSchedule::linear);
+  REQUIRE(linear.beta(1) == Approx(0.005));
+  REQUIRE(linear.beta(2) == Approx(0.005 + 0.995 / 19));
+  REQUIRE(linear.beta(20) == Approx(0.999));
+  REQUIRE(linear.alpha_bar(2) == Approx(0.995 * (1 - 0.005 - 0.995 / 19)));
+  // posterior variance beta_d (1 - ab_{d-1}) / (1 - ab_d): 0 at d = 1.
+  REQUIRE(cosine.posterior_variance(1) == 0.0);
+  REQUIRE(cosine.posterior_variance(5) ==
+          Approx(cosine.beta(5) * (1 - cosine.alpha_bar(4)) / (1 - cosine.alpha_bar(5))));
+}
+
+TEST_CASE("reverse steps invert the forward noising given the true noise", "[modules][diffusion]") {
+  DiffusionSchedule s(20, BetaSchedule::cosine);
+  auto x0 = torch::tensor({{0.5f, -1.25f}, {2.0f, 0.0f}});
+  auto eps = torch::tensor({{0.3f, -0.7f}, {1.1f, 0.2f}});
+  auto x5 = s.q_sample(x0, torch::full({2}, 5, torch::kInt64), eps);
+  REQUIRE(x5[0][0].item<double>() ==
+          Approx(std::sqrt(0.847012161) * 0.5 + std::sqrt(1 - 0.847012161) * 0.3).epsilon(1e-6));
+  // DDIM from 5 straight to 0 with the true noise recovers x0.
+  REQUIRE(torch::allclose(s.ddim_step(x5, eps, 5, 0), x0, 1e-5, 1e-5));
+  // The DDPM mean at d = 1 with the true noise is x0 (alpha_bar_0 = 1).
+  auto x1 = s.q_sample(x0, torch::full({2}, 1, torch::kInt64), eps);
+  REQUIRE(torch::allclose(s.ddpm_mean(x1, eps, 1), x0, 1e-5, 1e-5));
+  REQUIRE(DiffusionSchedule::respaced(5, 3) == std::vector<int64_t>{5, 3, 2, 0});
+  REQUIRE(DiffusionSchedule::respaced(4, 10) == std::vector<int64_t>{4, 3, 2, 1, 0});
+}
+
+TEST_CASE("a small UNet-MLP denoiser learns a 2-D Gaussian mixture", "[modules][diffusion]") {
+  // Mixture: 1/2 N((-2, 0), 0.3^2 I) + 1/2 N((2, 1), 0.3^2 I).
+  // Mean (0, 0.5); covariance [[0.09 + 4, 1], [1, 0.09 + 0.25]].
+  torch::manual_seed(3);
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(5);
+  DiffusionSchedule s(20, BetaSchedule::cosine);
+  modules::UNetMlpOptions o;
+  o.data_dim = 2;
+  o.widths = {64, 32};
+  modules::UNetMlpDenoiser net(o);
+  torch::optim::Adam opt(net->parameters(), torch::optim::AdamOptions(2e-3));
+  auto centres = torch::tensor({{-2.0f, 0.0f}, {2.0f, 1.0f}});
+  auto draw = [&](int64_t n) {
+    auto which = torch::randint(0, 2, {n}, gen, torch::kInt64);
+    return centres.index_select(0, which) + 0.3 * torch::randn({n, 2}, gen, torch::kFloat32);
+  };
+  auto none = torch::zeros({0});
+  for (int step = 0; step < 3000; ++step) {
+    auto x0 = draw(256);
+    auto d = torch::randint(1, 21, {256}, gen, torch::kInt64);
+    auto eps = torch::randn({256, 2}, gen, torch::kFloat32);
+    auto loss = (net->forward(s.q_sample(x0, d, eps), d, none) - eps).pow(2).sum(1).mean();
+    opt.zero_grad();
+    loss.backward();
+    opt.step();
+  }
+  auto predictor = [&](const torch::Tensor& x, int64_t d) {
+    return net->forward(x, torch::full({x.size(0)}, d, torch::kInt64), none);
+  };
+  auto samples = modules::guided_reverse(s, predictor, torch::randn({4000, 2}, gen, torch::kFloat32),
+                                         20, torch::zeros({2}), {}, gen);
+  auto mean = samples.mean(0);
+  auto centred = samples - mean;
+  auto cov = centred.t().mm(centred) / 3999.0;
+  INFO("mean " << mean << " cov " << cov);
+  // Tolerances: the mode weights within 0.5 +- 0.075 (mean x within 0.3), the rest
+  // within 0.1 or 10-20% (a 20-step DDPM from pure noise with a 3000-step denoiser).
+  REQUIRE(std::abs(mean[0].item<double>() - 0.0) < 0.3);
+  REQUIRE(std::abs(mean[1].item<double>() - 0.5) < 0.1);
+  REQUIRE(cov[0][0].item<double>() == Approx(4.09).epsilon(0.1));
+  REQUIRE(cov[1][1].item<double>() == Approx(0.34).epsilon(0.2));
+  REQUIRE(cov[0][1].item<double>() == Approx(1.0).epsilon(0.15));
+}
+
+TEST_CASE("the purity gradient matches autograd and finite differences", "[modules][guidance]") {
+  auto x = torch::tensor({{0.7, -1.3, 0.2}, {2.0, 0.5, -0.4}}, torch::kFloat64);
+  auto w = torch::tensor({0.1, 0.9, 0.5}, torch::kFloat64);
+  auto analytic = modules::purity_gradient(x, w);
+  auto leaf = x.clone().requires_grad_(true);
+  modules::purity_log_prob(leaf, w).sum().backward();
+  REQUIRE(torch::allclose(analytic, leaf.grad(), 1e-12, 1e-12));
+  const double h = 1e-6;
+  for (int64_t r = 0; r < 2; ++r)
+    for (int64_t f = 0; f < 3; ++f) {
+      auto up = x.clone(), down = x.clone();
+      up[r][f] += h;
+      down[r][f] -= h;
+      const double numeric = (modules::purity_log_prob(up, w)[r].item<double>() -
+                              modules::purity_log_prob(down, w)[r].item<double>()) /
+                             (2 * h);
+      REQUIRE(analytic[r][f].item<double>() == Approx(numeric).epsilon(1e-6));
+    }
+  // Hand value: -2 * 0.9 * -1.3 = 2.34
+  REQUIRE(analytic[0][1].item<double>() == Approx(2.34));
+}
+
+TEST_CASE("guided sampling pulls a noise feature to its mean and keeps a task feature",
+          "[modules][guidance]") {
+  // Data N(0, 100 I): the optimal noise predictor is eps = b x / (a^2 100 + b^2),
+  // a = sqrt(ab_d), b = sqrt(1 - ab_d); it barely shrinks, so without guidance the
+  // sample stays near its input. Feature 0 is task (w = 0), feature 1 noise (w = 1).
+  DiffusionSchedule s(20, BetaSchedule::cosine);
+  auto oracle = [&](const torch::Tensor& x, int64_t d) {
+    const double ab = s.alpha_bar(d);
+    return std::sqrt(1 - ab) * x / (ab * 100.0 + (1 - ab));
+  };
+  auto x0 = torch::full({2000, 2}, 2.0f);
+  auto w = torch::tensor({0.0f, 1.0f});
+  for (bool exact : {false, true})
+    for (bool ddim : {false, true}) {
+      INFO("exact " << exact << " ddim " << ddim);
+      auto gen = at::make_generator<at::CPUGeneratorImpl>(9);
+      auto start = s.q_sample(x0, torch::full({2000}, 5, torch::kInt64),
+                              torch::randn({2000, 2}, gen, torch::kFloat32));
+      modules::GuidedSamplingOptions plain, guided;
+      plain.ddim = guided.ddim = ddim;
+      guided.exact = exact;
+      guided.scale = 10.0;
+      auto g_plain = gen.clone(), g_guided = gen.clone();
+      auto out_plain = modules::guided_reverse(s, oracle, start, 5, w, plain, g_plain).mean(0);
+      auto out_guided = modules::guided_reverse(s, oracle, start, 5, w, guided, g_guided).mean(0);
+      // The task feature: identical with and without guidance, near its input.
+      REQUIRE(out_guided[0].item<double>() == Approx(out_plain[0].item<double>()).margin(1e-5));
+      REQUIRE(std::abs(out_guided[0].item<double>() - 2.0) < 0.1);
+      // The noise feature: pulled well toward its mean 0.
+      REQUIRE(std::abs(out_plain[1].item<double>() - 2.0) < 0.1);
+      INFO("noise feature: plain " << out_plain[1].item<double>() << " guided "
+                                   << out_guided[1].item<double>());
+      REQUIRE(std::abs(out_guided[1].item<double>()) < 0.5 * 2.0);
+    }
+}

@@ -1,0 +1,204 @@
+// The world-model parts of UTOPIA: KL balancing and free bits on hand values, the
+// two-hot round trip, Gumbel-max latent sampling, imagination shapes, masking and
+// termination, and exact resume of a UTOPIA run.
+#include <cmath>
+#include <filesystem>
+
+#include <ATen/CPUGeneratorImpl.h>
+#include <catch2/catch.hpp>
+#include <torch/torch.h>
+
+#include "modules/rssm.h"
+#include "modules/two_hot.h"
+#include "run_test_util.h"
+#include "utopia/algos/model_based/imagination.h"
+#include "utopia/core/checkpoint_file.h"
+#include "utopia/core/metrics.h"
+#include "utopia/runner/checkpoint.h"
+#include "utopia/runner/trainer.h"
+
+using namespace utopia;
+namespace fs = std::filesystem;
+
+TEST_CASE("KL balancing and free bits on hand values", "[modules][rssm]") {
+  modules::RssmOptions o;
+  o.groups = 1;
+  o.classes = 2;
+  o.unimix = 0.0;
+  // posterior (0.5, 0.5), prior (0.9, 0.1): KL(q||p) = 0.5 ln(0.5/0.9) + 0.5 ln(0.5/0.1) = 0.510826
+  auto q_logits = torch::tensor({0.0f, 0.0f}).view({1, 2}).requires_grad_(true);
+  auto p_logits = torch::tensor({std::log(0.9f), std::log(0.1f)}).view({1, 2}).requires_grad_(true);
+  auto q = modules::latent_stats(q_logits, o), p = modules::latent_stats(p_logits, o);
+  const double kl_hand = 0.5 * std::log(0.5 / 0.9) + 0.5 * std::log(0.5 / 0.1);
+  REQUIRE(modules::latent_kl(q, p, false).item<double>() == Approx(kl_hand));
+  torch::Tensor kl;
+  auto loss = modules::kl_loss(q, p, false, {0.5, 0.1, 0.0}, &kl);
+  REQUIRE(kl.item<double>() == Approx(kl_hand));
+  REQUIRE(loss.item<double>() == Approx(0.6 * kl_hand));
+  // Balancing: the posterior's gradient is 0.1 x dKL/dq, the prior's 0.5 x dKL/dp.
+  loss.sum().backward();
+  auto q2 = q_logits.detach().clone().requires_grad_(true);
+  auto p2 = p_logits.detach().clone().requires_grad_(true);
+  modules::latent_kl(modules::latent_stats(q2, o), modules::latent_stats(p2, o), false)
+      .sum()
+      .backward();
+  REQUIRE(torch::allclose(q_logits.grad(), 0.1 * q2.grad(), 1e-6, 1e-7));
+  REQUIRE(torch::allclose(p_logits.grad(), 0.5 * p2.grad(), 1e-6, 1e-7));
+  // Free bits of 1 nat: below it the loss is the constant 0.6 and no gradient flows.
+  auto q3 = q_logits.detach().clone().requires_grad_(true);
+  auto free = modules::kl_loss(modules::latent_stats(q3, o),
+                               modules::latent_stats(p_logits.detach(), o), false, {0.5, 0.1, 1.0});
+  REQUIRE(free.item<double>() == Approx(0.6));
+  free.sum().backward();
+  REQUIRE(q3.grad().abs().max().item<double>() == 0.0);
+}
+
+TEST_CASE("Gaussian KL on hand values", "[modules][rssm]") {
+  // KL(N(1, 0.5^2) || N(0, 1)) = 0.5 (0.25 + 1 - 1 - ln 0.25) = 0.8181472
+  modules::LatentStats p{torch::tensor({1.0f}), torch::tensor({0.5f})};
+  modules::LatentStats q{torch::tensor({0.0f}), torch::tensor({1.0f})};
+  REQUIRE(modules::latent_kl(p, q, true).item<double>() == Approx(0.5 * (0.25 - std::log(0.25))));
+}
+
+TEST_CASE("Gumbel-max categorical samples follow the distribution, straight through",
+          "[modules][rssm]") {
+  modules::RssmOptions o;
+  o.embed_dim = 1;
+  o.action_dim = 1;
+  o.groups = 1;
+  o.classes = 3;
+  o.unimix = 0.0;
+  modules::Rssm rssm(o);
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(1);
+  auto logits = torch::log(torch::tensor({0.2f, 0.5f, 0.3f})).repeat({20000, 1}).requires_grad_(true);
+  auto stats = modules::latent_stats(logits, o);
+  auto z = rssm->sample(stats, gen);
+  REQUIRE(z.sizes() == torch::IntArrayRef({20000, 3}));
+  auto freq = z.detach().mean(0);
+  REQUIRE(freq[0].item<double>() == Approx(0.2).margin(0.015));
+  REQUIRE(freq[1].item<double>() == Approx(0.5).margin(0.015));
+  REQUIRE(torch::allclose(z.detach().sum(1), torch::ones({20000})));
+  REQUIRE(((z.detach() > 0.5).sum(1) == 1).all().item<bool>());
+  z.select(1, 1).sum().backward();  // straight-through: the gradient of the probabilities
+  REQUIRE(logits.grad().abs().sum().item<double>() > 0);
+}
+
+TEST_CASE("symlog two-hot encodes onto two bins and decodes back", "[modules][two_hot]") {
+  modules::TwoHot two_hot;  // 255 bins over [-20, 20]
+  auto y = torch::tensor({-50.0f, -1.0f, 0.0f, 0.3f, 7.0f, 1000.0f});
+  auto t = two_hot.encode(y);
+  REQUIRE(t.sizes() == torch::IntArrayRef({6, 255}));
+  REQUIRE(torch::allclose(t.sum(1), torch::ones({6})));
+  REQUIRE(((t > 0).sum(1) <= 2).all().item<bool>());
+  REQUIRE(t[2][127].item<float>() == 1.0f);  // symlog(0) = 0 is the middle bin
+  // symlog(7) = ln 8 = 2.0794; bins are 40/254 apart: position 140.2 -> bins 140, 141.
+  const double position = (std::log(8.0) + 20.0) / (40.0 / 254.0);
+  REQUIRE(t[4][141].item<double>() == Approx(position - 140).epsilon(1e-4));
+  auto decoded = two_hot.decode(torch::log(t + 1e-12));
+  REQUIRE(torch::allclose(decoded, y, 1e-3, 1e-3));
+  REQUIRE(modules::symexp(modules::symlog(y)).sub(y).abs().max().item<double>() < 1e-3);
+}
+
+namespace {
+
+algos::WorldModel small_world_model() {
+  algos::WorldModelConfig c;
+  c.deter = 16;
+  c.hidden = 16;
+  c.groups = 4;
+  c.classes = 4;
+  c.embed = 16;
+  return algos::WorldModel(c, algos::WorldModelShape{2, 5, 3, false});
+}
+
+void set_output_bias(torch::nn::Module& module, const std::string& name,
+                     const std::vector<float>& bias) {
+  torch::NoGradGuard no_grad;
+  auto p = module.named_parameters()[name];
+  p.copy_(torch::tensor(bias));
+}
+
+}  // namespace
+
+TEST_CASE("imagination: shapes, predicted action masks and termination", "[algos][imagination]") {
+  torch::manual_seed(2);
+  auto wm = small_world_model();
+  modules::PolicyNet actor(modules::PolicyNetOptions{5 + 2, 3, 16, false, true, 0.01});
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(4);
+  algos::ImaginationStart start{torch::randn({6, 16}), torch::zeros({6, 16}),
+                                torch::zeros({6, 2, 3})};
+  // Action 1 predicted unavailable everywhere, the others available.
+  set_output_bias(*wm->named_children()["avail"], "out.bias", {50.0f, -50.0f, 50.0f});
+  SECTION("continuing") {
+    set_output_bias(*wm->named_children()["cont"], "out.bias", {50.0f});
+    auto b = algos::imagine(wm, actor, start, {4, 0.5}, gen);
+    REQUIRE(b.features.sizes() == torch::IntArrayRef({6, 5, wm->rssm->feature_dim()}));
+    REQUIRE(b.actor_inputs.sizes() == torch::IntArrayRef({6, 4, 2, 7}));
+    REQUIRE(b.actions.sizes() == torch::IntArrayRef({6, 4, 2}));
+    REQUIRE(b.reward.sizes() == torch::IntArrayRef({6, 4}));
+    REQUIRE((b.actions != 1).all().item<bool>());
+    REQUIRE(b.unavailable.select(3, 1).all().item<bool>());
+    REQUIRE_FALSE(b.unavailable.select(3, 0).any().item<bool>());
+    REQUIRE((b.alive == 1).all().item<bool>());
+    REQUIRE((b.terminated == 0).all().item<bool>());
+    // The agent id is appended to the decoded observation.
+    REQUIRE(b.actor_inputs[0][0][1][5].item<float>() == 0.0f);
+    REQUIRE(b.actor_inputs[0][0][1][6].item<float>() == 1.0f);
+    REQUIRE((b.log_probs <= 0).all().item<bool>());
+  }
+  SECTION("terminating after the first step") {
+    set_output_bias(*wm->named_children()["cont"], "out.bias", {-50.0f});
+    auto b = algos::imagine(wm, actor, start, {4, 0.5}, gen);
+    REQUIRE((b.terminated.select(1, 0) == 1).all().item<bool>());
+    REQUIRE((b.alive.select(1, 0) == 1).all().item<bool>());
+    REQUIRE((b.alive.slice(1, 1) == 0).all().item<bool>());
+  }
+}
+
+TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted run",
+          "[runner][resume][utopia]") {
+  for (const char* purifier : {"guided_diffusion", "shared_encoder"}) {
+    INFO("purifier " << purifier);
+    auto config = test::small_qmix_config(400, 2);
+    config["algo"] = {{"name", "utopia"},
+                      {"purifier", purifier},
+                      {"prefill_steps", 60},
+                      {"model_updates_per_step", 0.05},
+                      {"behaviour_updates_per_step", 0.05},
+                      {"world_model",
+                       {{"deter", 16}, {"hidden", 16}, {"groups", 4}, {"classes", 4}, {"embed", 16}}},
+                      {"diffusion", {{"width", 16}}},
+                      {"guidance", {{"hidden", 16}}},
+                      {"behaviour", {{"starts", 32}, {"hidden", 16}}}};
+    auto x = runner::parse_experiment(config, "utopia_resume");
+    std::string full = test::fresh_dir("utopia_full"), parts = test::fresh_dir("utopia_parts");
+    runner::TrainerOptions quiet;
+    quiet.quiet = true;
+    REQUIRE(runner::train(x, full, quiet).finished);
+    auto stop = quiet;
+    stop.stop_when = [](int64_t steps) { return steps >= 200; };
+    REQUIRE_FALSE(runner::train(x, parts, stop).finished);
+    auto resume = quiet;
+    resume.resume = true;
+    REQUIRE(runner::train(x, parts, resume).finished);
+    auto rows_a = read_metrics_jsonl((fs::path(full) / "metrics.jsonl").string());
+    auto rows_b = read_metrics_jsonl((fs::path(parts) / "metrics.jsonl").string());
+    REQUIRE(rows_a.size() == rows_b.size());
+    REQUIRE(rows_a.size() >= 3);
+    REQUIRE(rows_a.back().count("world_model/loss"));
+    for (size_t i = 0; i < rows_a.size(); ++i)
+      for (const auto& [key, value] : rows_a[i]) {
+        if (key == "wall_seconds" || key == "charts/SPS" || key.rfind("time/", 0) == 0) continue;
+        double other = rows_b[i].at(key);
+        INFO("row " << i << " " << key);
+        REQUIRE((value == other || (std::isnan(value) && std::isnan(other))));
+      }
+    auto last = [&](const std::string& dir) {
+      auto algorithm = x.make_algorithm(x.make_env()->spec(), 0);
+      runner::load_algorithm(list_checkpoints((fs::path(dir) / "checkpoints").string()).back().path,
+                             *algorithm);
+      return algorithm->parameter_snapshot();
+    };
+    REQUIRE(last(full) == last(parts));
+  }
+}
