@@ -24,6 +24,7 @@ struct EnvSpec {
   std::vector<int> noise_obs_features;      // obs indices added by noise wrappers
   bool reports_win = false;                 // episodes end in a win or not (tiger_trap, SMAC)
   bool reports_end_step = false;  // the step an episode ends at is the task's metric (mmdp)
+  int optimal_end_step = 0;       // the best end step reachable, when known (mmdp: 5)
   std::vector<std::string> agent_unit_types;  // per agent, for unit-based envs (smacsim)
 };
 

@@ -65,9 +65,8 @@ std::vector<int64_t> DiffusionSchedule::respaced(int64_t from, int64_t count) {
   count = std::max<int64_t>(1, std::min(count, from));
   std::vector<int64_t> out;
   for (int64_t k = 0; k <= count; ++k) {
-    const int64_t d = static_cast<int64_t>(
-        std::llround(static_cast<double>(from) * static_cast<double>(count - k) /
-                     static_cast<double>(count)));
+    const int64_t d = static_cast<int64_t>(std::llround(
+        static_cast<double>(from) * static_cast<double>(count - k) / static_cast<double>(count)));
     if (out.empty() || d < out.back()) out.push_back(d);
   }
   return out;

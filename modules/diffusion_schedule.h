@@ -34,7 +34,8 @@ class DiffusionSchedule {
   // sqrt(ab_d) x0 + sqrt(1 - ab_d) eps, with d a per-row int64 tensor [rows] (1..D).
   torch::Tensor q_sample(const torch::Tensor& x0, const torch::Tensor& d,
                          const torch::Tensor& eps) const;
-  // Mean of p(x_{d-1} | x_d) given the predicted noise: (x_d - beta_d / sqrt(1-ab_d) eps) / sqrt(alpha_d).
+  // Mean of p(x_{d-1} | x_d) given the predicted noise: (x_d - beta_d / sqrt(1-ab_d) eps) /
+  // sqrt(alpha_d).
   torch::Tensor ddpm_mean(const torch::Tensor& x_d, const torch::Tensor& eps, int64_t d) const;
   // Deterministic DDIM (eta = 0) from step d to step `to` < d.
   torch::Tensor ddim_step(const torch::Tensor& x_d, const torch::Tensor& eps, int64_t d,

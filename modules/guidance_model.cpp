@@ -18,8 +18,8 @@ GuidanceModelImpl::GuidanceModelImpl(GuidanceModelOptions o) : options_(o) {
   const int64_t n = o.n_agents, joint = o.n_agents * o.n_actions;
   transition_ = register_module(
       "transition", Mlp(MlpOptions{o.obs_dim + joint + n, o.obs_dim, o.hidden, 2, true, false}));
-  reward_ = register_module(
-      "reward", Mlp(MlpOptions{n * o.obs_dim + joint, 1, o.hidden, 2, true, false}));
+  reward_ = register_module("reward",
+                            Mlp(MlpOptions{n * o.obs_dim + joint, 1, o.hidden, 2, true, false}));
   value_ = register_module("value", Mlp(MlpOptions{n * o.obs_dim, 1, o.hidden, 2, true, false}));
 }
 

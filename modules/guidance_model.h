@@ -28,18 +28,19 @@ struct GuidanceModelOptions {
   int64_t n_actions = 0;
   std::vector<int64_t> agent_type;  // per agent, 0..types-1 (empty: one type per agent id)
   int64_t hidden = 128;
-  double beta = 1e-2;          // bottleneck weight on sum_f w_x[f]
-  double initial_x_logit = 2.0;  // w_x starts at e^2 / (e^2 + 2) = 0.79: little purification untrained
+  double beta = 1e-2;  // bottleneck weight on sum_f w_x[f]
+  double initial_x_logit =
+      2.0;  // w_x starts at e^2 / (e^2 + 2) = 0.79: little purification untrained
 };
 
 // One batch of transitions for the guidance model, all features normalised.
 struct GuidanceBatch {
-  torch::Tensor obs;            // [B, N, O]
-  torch::Tensor joint_action;   // [B, N * A] one-hot per agent
-  torch::Tensor next_obs;       // [B, N, O]
-  torch::Tensor reward;         // [B] normalised
-  torch::Tensor value_target;   // [B] normalised discounted return
-  torch::Tensor mask;           // [B] 1 for real steps
+  torch::Tensor obs;           // [B, N, O]
+  torch::Tensor joint_action;  // [B, N * A] one-hot per agent
+  torch::Tensor next_obs;      // [B, N, O]
+  torch::Tensor reward;        // [B] normalised
+  torch::Tensor value_target;  // [B] normalised discounted return
+  torch::Tensor mask;          // [B] 1 for real steps
 };
 
 struct GuidanceLosses {

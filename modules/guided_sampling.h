@@ -22,10 +22,10 @@
 namespace utopia::modules {
 
 struct GuidedSamplingOptions {
-  double scale = 0.0;       // s; 0: no guidance
-  bool exact = false;       // the exact quadratic-purity step instead of the first-order shift
-  bool ddim = false;        // deterministic DDIM jumps instead of DDPM steps
-  int64_t ddim_steps = 3;   // jumps from `from` to 0
+  double scale = 0.0;      // s; 0: no guidance
+  bool exact = false;      // the exact quadratic-purity step instead of the first-order shift
+  bool ddim = false;       // deterministic DDIM jumps instead of DDPM steps
+  int64_t ddim_steps = 3;  // jumps from `from` to 0
 };
 
 // eps_theta(x_d, d) for a batch of rows at one step d.

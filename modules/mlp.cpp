@@ -9,7 +9,8 @@ MlpImpl::MlpImpl(MlpOptions o) : options_(o) {
   int64_t width = o.input_dim;
   for (int64_t l = 0; l < o.layers; ++l) {
     trunk_->push_back(torch::nn::Linear(width, o.hidden));
-    if (o.layer_norm) trunk_->push_back(torch::nn::LayerNorm(torch::nn::LayerNormOptions({o.hidden})));
+    if (o.layer_norm)
+      trunk_->push_back(torch::nn::LayerNorm(torch::nn::LayerNormOptions({o.hidden})));
     trunk_->push_back(torch::nn::SiLU());
     width = o.hidden;
   }

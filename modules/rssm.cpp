@@ -53,8 +53,7 @@ LatentStats RssmImpl::posterior(const torch::Tensor& deter, const torch::Tensor&
 }
 
 torch::Tensor RssmImpl::sample(const LatentStats& s, at::Generator& generator) const {
-  if (options_.gaussian)
-    return s.a + s.b * torch::randn(s.a.sizes(), generator, s.a.options());
+  if (options_.gaussian) return s.a + s.b * torch::randn(s.a.sizes(), generator, s.a.options());
   auto u = torch::rand(s.a.sizes(), generator, s.a.options()).clamp(1e-10, 1.0 - 1e-7);
   auto index = (s.a - (-u.log()).log()).argmax(-1, /*keepdim=*/true);
   auto one_hot = torch::zeros_like(s.a).scatter_(-1, index, 1.0);

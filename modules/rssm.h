@@ -24,9 +24,9 @@ struct RssmOptions {
   int64_t hidden = 128;    // the MLPs around the GRU
   int64_t groups = 16;     // categorical: groups x classes (DreamerV3: 32 x 32)
   int64_t classes = 16;
-  bool gaussian = false;   // a diagonal Gaussian of `gaussian_dim` instead
+  bool gaussian = false;  // a diagonal Gaussian of `gaussian_dim` instead
   int64_t gaussian_dim = 32;
-  double unimix = 0.01;    // mixed into the categorical probabilities
+  double unimix = 0.01;  // mixed into the categorical probabilities
 };
 
 // Distribution parameters of z: log-probabilities [.., groups, classes] (categorical),

@@ -46,8 +46,8 @@ UNetMlpDenoiserImpl::UNetMlpDenoiserImpl(UNetMlpOptions o) : options_(o) {
   in_ = register_module("input", torch::nn::Linear(o.data_dim, o.widths[0]));
   for (size_t i = 0; i < o.widths.size(); ++i) {
     const int64_t from = o.widths[i], to = o.widths[i + 1 < o.widths.size() ? i + 1 : i];
-    down_.push_back(register_module("down" + std::to_string(i),
-                                    FilmResBlock(from, to, o.condition_dim)));
+    down_.push_back(
+        register_module("down" + std::to_string(i), FilmResBlock(from, to, o.condition_dim)));
   }
   const int64_t narrow = o.widths.back();
   middle_ = register_module("middle", FilmResBlock(narrow, narrow, o.condition_dim));

@@ -16,11 +16,12 @@
 namespace utopia::modules {
 
 struct UNetMlpOptions {
-  int64_t data_dim = 0;                 // the observation vector's size
-  int64_t context_dim = 0;              // [last action, agent id, model state], may be 0
-  std::vector<int64_t> widths = {128, 64};  // down path; CPU-sized (the design's 256 -> 128 -> 64 fits too)
-  int64_t time_embedding = 32;          // sinusoidal features of d
-  int64_t condition_dim = 64;           // the FiLM conditioning vector
+  int64_t data_dim = 0;     // the observation vector's size
+  int64_t context_dim = 0;  // [last action, agent id, model state], may be 0
+  std::vector<int64_t> widths = {
+      128, 64};                 // down path; CPU-sized (the design's 256 -> 128 -> 64 fits too)
+  int64_t time_embedding = 32;  // sinusoidal features of d
+  int64_t condition_dim = 64;   // the FiLM conditioning vector
 };
 
 // One residual block: LN -> SiLU -> Linear, FiLM, LN -> SiLU -> Linear, plus skip.

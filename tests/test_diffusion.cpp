@@ -4,8 +4,8 @@
 #include <cmath>
 
 #include <ATen/CPUGeneratorImpl.h>
-#include <catch2/catch.hpp>
 #include <torch/torch.h>
+#include <catch2/catch.hpp>
 
 #include "modules/diffusion_schedule.h"
 #include "modules/guidance_model.h"
@@ -84,8 +84,8 @@ TEST_CASE("a small UNet-MLP denoiser learns a 2-D Gaussian mixture", "[modules][
   auto predictor = [&](const torch::Tensor& x, int64_t d) {
     return net->forward(x, torch::full({x.size(0)}, d, torch::kInt64), none);
   };
-  auto samples = modules::guided_reverse(s, predictor, torch::randn({4000, 2}, gen, torch::kFloat32),
-                                         20, torch::zeros({2}), {}, gen);
+  auto samples = modules::guided_reverse(
+      s, predictor, torch::randn({4000, 2}, gen, torch::kFloat32), 20, torch::zeros({2}), {}, gen);
   auto mean = samples.mean(0);
   auto centred = samples - mean;
   auto cov = centred.t().mm(centred) / 3999.0;

@@ -15,15 +15,24 @@ namespace fs = std::filesystem;
 
 TEST_CASE("every shipped experiment file runs at a tiny budget", "[runner][experiments]") {
   std::vector<fs::path> files;
-  for (const auto& entry : fs::directory_iterator(fs::path(UTOPIA_SOURCE_DIR) / "experiments"))
+  for (const auto& entry :
+       fs::recursive_directory_iterator(fs::path(UTOPIA_SOURCE_DIR) / "experiments"))
     if (entry.path().extension() == ".json") files.push_back(entry.path());
   std::sort(files.begin(), files.end());
   REQUIRE(files.size() >= 6);
   for (const auto& file : files) {
     INFO("experiment " << file.string());
-    auto x = runner::load_experiment(file.string(),
-                                     {"train.env_steps=300", "eval.interval=150", "eval.episodes=2",
-                                      "checkpoint.interval=200", "log.progress=\"off\""});
+    std::vector<std::string> tiny = {"train.env_steps=300",     "train.episodes=0",
+                                     "eval.interval=150",       "eval.episodes=2",
+                                     "checkpoint.interval=200", "log.progress=\"off\""};
+    auto x = runner::load_experiment(file.string(), tiny);
+    if (x.algo_name == "utopia" || x.algo_name == "dreamer_ma") {
+      // A few updates of every part, not the file's training schedule.
+      for (const char* s : {"algo.prefill_steps=100", "algo.model_updates_per_step=0.02",
+                            "algo.behaviour_updates_per_step=0.02", "algo.behaviour.starts=32"})
+        tiny.emplace_back(s);
+      x = runner::load_experiment(file.string(), tiny);
+    }
     REQUIRE_FALSE(x.description.empty());
     std::string dir = test::fresh_dir("shipped_" + file.stem().string());
     runner::TrainerOptions options;

@@ -5,8 +5,8 @@
 #include <filesystem>
 
 #include <ATen/CPUGeneratorImpl.h>
-#include <catch2/catch.hpp>
 #include <torch/torch.h>
+#include <catch2/catch.hpp>
 
 #include "modules/rssm.h"
 #include "modules/two_hot.h"
@@ -70,7 +70,8 @@ TEST_CASE("Gumbel-max categorical samples follow the distribution, straight thro
   o.unimix = 0.0;
   modules::Rssm rssm(o);
   auto gen = at::make_generator<at::CPUGeneratorImpl>(1);
-  auto logits = torch::log(torch::tensor({0.2f, 0.5f, 0.3f})).repeat({20000, 1}).requires_grad_(true);
+  auto logits =
+      torch::log(torch::tensor({0.2f, 0.5f, 0.3f})).repeat({20000, 1}).requires_grad_(true);
   auto stats = modules::latent_stats(logits, o);
   auto z = rssm->sample(stats, gen);
   REQUIRE(z.sizes() == torch::IntArrayRef({20000, 3}));
@@ -160,16 +161,17 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
   for (const char* purifier : {"guided_diffusion", "shared_encoder"}) {
     INFO("purifier " << purifier);
     auto config = test::small_qmix_config(400, 2);
-    config["algo"] = {{"name", "utopia"},
-                      {"purifier", purifier},
-                      {"prefill_steps", 60},
-                      {"model_updates_per_step", 0.05},
-                      {"behaviour_updates_per_step", 0.05},
-                      {"world_model",
-                       {{"deter", 16}, {"hidden", 16}, {"groups", 4}, {"classes", 4}, {"embed", 16}}},
-                      {"diffusion", {{"width", 16}}},
-                      {"guidance", {{"hidden", 16}}},
-                      {"behaviour", {{"starts", 32}, {"hidden", 16}}}};
+    config["algo"] = {
+        {"name", "utopia"},
+        {"purifier", purifier},
+        {"prefill_steps", 60},
+        {"model_updates_per_step", 0.05},
+        {"behaviour_updates_per_step", 0.05},
+        {"world_model",
+         {{"deter", 16}, {"hidden", 16}, {"groups", 4}, {"classes", 4}, {"embed", 16}}},
+        {"diffusion", {{"width", 16}}},
+        {"guidance", {{"hidden", 16}}},
+        {"behaviour", {{"starts", 32}, {"hidden", 16}}}};
     auto x = runner::parse_experiment(config, "utopia_resume");
     std::string full = test::fresh_dir("utopia_full"), parts = test::fresh_dir("utopia_parts");
     runner::TrainerOptions quiet;

@@ -29,6 +29,7 @@ Mmdp::Mmdp(MmdpOptions options) : options_(options) {
   spec_.obs_dim = static_cast<int>(spec_.obs_features.size());
   spec_.state_dim = static_cast<int>(spec_.state_features.size());
   spec_.reports_end_step = true;
+  spec_.optimal_end_step = 5;  // one agent waits a step at S1, both reach G at step 5
 }
 
 void Mmdp::reset(uint64_t /*seed: the task is deterministic*/) {

@@ -12,6 +12,7 @@
 
 #include "envs/env_benchmark.h"
 #include "envs/registry.h"
+#include "utopia/algos/model_based/model_based.h"
 #include "utopia/algos/registry.h"
 #include "utopia/core/config.h"
 #include "utopia/core/errors.h"
@@ -20,6 +21,7 @@
 #include "utopia/runner/checkpoint.h"
 #include "utopia/runner/evaluate.h"
 #include "utopia/runner/experiment.h"
+#include "utopia/runner/inspect_filter.h"
 #include "utopia/runner/render.h"
 #include "utopia/runner/run_dir.h"
 #include "utopia/runner/stop_signal.h"
@@ -52,7 +54,10 @@ void print_results(const json& s, const std::string& run_dir) {
                           number_or_na(s["eval_return_std"]) +
                           fmt::format(" ({} greedy episodes)", s["eval_episodes"].dump()));
   line("eval win rate", number_or_na(s["eval_win_rate"]));
-  line("eval end step", number_or_na(s["eval_end_step_mean"]));
+  std::string end_step = number_or_na(s["eval_end_step_mean"]);
+  if (s.contains("optimal_end_step") && !s["optimal_end_step"].is_null())
+    end_step += fmt::format(" (optimum {})", s["optimal_end_step"].get<int>());
+  line("eval end step", end_step);
   line("best eval return", number_or_na(s["best_eval_return"]) + " (first at " +
                                s["best_eval_first_env_steps"].dump() + " env steps)");
   line("run directory", run_dir);
@@ -120,6 +125,50 @@ int cmd_eval(const std::string& run_dir, std::optional<int> episodes, const std:
               r.win_rate ? fmt::format("{:.3f}", *r.win_rate).c_str() : "n/a");
   std::printf("  %-16s %s\n", "end step",
               r.end_step_mean ? fmt::format("{:.2f}", *r.end_step_mean).c_str() : "n/a");
+  return 0;
+}
+
+int cmd_inspect_filter(const std::string& run_dir, const runner::InspectFilterOptions& options,
+                       bool as_json) {
+  runner::Experiment x = experiment_of_run(run_dir);
+  torch::set_num_threads(x.train.threads);
+  auto spec = x.make_env()->spec();
+  auto algorithm = x.make_algorithm(spec, derive_seed(x.train.seed, stream_id("algorithm")));
+  auto* model_based = dynamic_cast<algos::ModelBased*>(algorithm.get());
+  if (!model_based)
+    throw UserError(
+        fmt::format("inspect-filter needs a model-based run (utopia, dreamer_ma); "
+                    "\"{}\" is a {} run.",
+                    run_dir, x.algo_name));
+  std::string path = runner::resolve_checkpoint(run_dir, "latest");
+  runner::load_algorithm(path, *algorithm);
+  json report = runner::inspect_filter(*model_based, spec, options);
+  if (as_json) {
+    std::printf("%s\n", report.dump(2).c_str());
+    return 0;
+  }
+  std::printf("purifier of %s (%s, purifier %s on %s), checkpoint %s\n", x.name.c_str(),
+              x.algo_name.c_str(), model_based->options().purifier.c_str(), x.env_name.c_str(),
+              path.c_str());
+  std::printf("relative sensitivity of the purified observation to each group's inputs\n");
+  std::printf("  %-12s %-8s", "purify_from", "scale");
+  for (const auto& g : report["groups"]) std::printf(" %12s", g["name"].get<std::string>().c_str());
+  std::printf("\n");
+  for (const auto& e : report["sweep"]) {
+    std::printf("  %-12lld %-8.3g", static_cast<long long>(e["purify_from"].get<int64_t>()),
+                e["scale"].get<double>());
+    for (const auto& g : report["groups"])
+      std::printf(" %12.3f", e["sensitivity"][g["name"].get<std::string>()].get<double>());
+    std::printf("\n");
+  }
+  if (report.contains("split")) {
+    std::printf(
+        "learned split of agent 0 (w_x relevant, w_y transition-irrelevant, w_z "
+        "reward-irrelevant)\n");
+    for (auto it = report["split"].begin(); it != report["split"].end(); ++it)
+      std::printf("  %-16s %.3f %.3f %.3f\n", it.key().c_str(), (*it)[0].get<double>(),
+                  (*it)[1].get<double>(), (*it)[2].get<double>());
+  }
   return 0;
 }
 
@@ -272,6 +321,20 @@ int main(int argc, char** argv) {
   envbench->add_flag("--no-obs", bench_no_obs, "do not read observations and state");
   envbench->add_flag("--json", bench_json, "print one JSON object");
 
+  runner::InspectFilterOptions inspect_options;
+  bool inspect_json = false;
+  CLI::App* inspect = app.add_subcommand(
+      "inspect-filter", "what a model-based run's purifier keeps and filters, per feature group");
+  inspect->add_option("run_dir", run_dir, "run directory")->required();
+  inspect->add_option("--episodes", inspect_options.episodes, "replay episodes to use")
+      ->capture_default_str();
+  inspect->add_option("--purify-from", inspect_options.purify_from,
+                      "noise steps d* to sweep (default: the run's)");
+  inspect->add_option("--scale", inspect_options.scales,
+                      "guidance scales to sweep (default: the run's)");
+  inspect->add_option("--seed", inspect_options.seed, "sampling seed")->capture_default_str();
+  inspect->add_flag("--json", inspect_json, "print the report as JSON");
+
   std::string render_map = "3m", render_policy = "heuristic", render_out;
   uint64_t render_seed = 0;
   int render_frame = -1;
@@ -297,6 +360,7 @@ int main(int argc, char** argv) {
     if (resume->parsed()) return cmd_resume(run_dir, env_steps, quiet);
     if (eval->parsed()) return cmd_eval(run_dir, episodes, which);
     if (list->parsed()) return cmd_list();
+    if (inspect->parsed()) return cmd_inspect_filter(run_dir, inspect_options, inspect_json);
     if (render->parsed())
       return cmd_render(render_map, render_policy, render_out, render_seed, render_frame);
     if (envbench->parsed())

@@ -15,9 +15,10 @@ namespace utopia::runner {
 
 struct TrainOptions {
   int64_t env_steps =
-      200000;        // budget of environment steps (agent-steps count once); 0: evaluate only
-  int64_t episodes = 0;  // budget of training episodes as well (0: none), e.g. the 50-episode protocol
-  int num_envs = 1;      // episodes collected side by side per batch
+      200000;  // budget of environment steps (agent-steps count once); 0: evaluate only
+  int64_t episodes =
+      0;             // budget of training episodes as well (0: none), e.g. the 50-episode protocol
+  int num_envs = 1;  // episodes collected side by side per batch
   uint64_t seed = 1;
   int threads = 1;  // LibTorch intra-op threads; 1 is fastest for small nets here
 };

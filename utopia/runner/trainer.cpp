@@ -277,6 +277,7 @@ TrainResult train(const Experiment& x, const std::string& run_dir, const Trainer
       {"eval_return_std", eval_value("return_std")},
       {"eval_win_rate", eval_value("win_rate")},
       {"eval_end_step_mean", eval_value("end_step_mean")},
+      {"optimal_end_step", spec.optimal_end_step > 0 ? json(spec.optimal_end_step) : json(nullptr)},
       {"best_eval_return", st.best_eval.is_null() ? json(nullptr) : st.best_eval["return_mean"]},
       {"best_eval_first_env_steps",
        st.best_eval.is_null() ? json(nullptr) : st.best_eval["env_steps"]},

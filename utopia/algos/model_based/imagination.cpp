@@ -10,8 +10,8 @@ constexpr double kMaskedLogit = -1e10;
 
 torch::Tensor actor_inputs_with_id(const torch::Tensor& observations) {
   const int64_t n = observations.size(-2);
-  std::vector<int64_t> view(static_cast<size_t>(observations.dim()), 1), size =
-                                                                          observations.sizes().vec();
+  std::vector<int64_t> view(static_cast<size_t>(observations.dim()), 1),
+      size = observations.sizes().vec();
   view[view.size() - 2] = n;
   view.back() = n;
   size.back() = n;
@@ -31,8 +31,8 @@ ImaginedBatch imagine(WorldModel& wm, modules::PolicyNet& actor, const Imaginati
     auto available = torch::sigmoid(wm->avail_logits(feat, prev)) > o.avail_threshold;
     auto none = available.any(-1, /*keepdim=*/true).logical_not();
     auto unavailable = available.logical_or(none).logical_not();  // none predicted: all allowed
-    auto logits = std::get<0>(actor->forward(in, torch::Tensor())).masked_fill(unavailable,
-                                                                               kMaskedLogit);
+    auto logits =
+        std::get<0>(actor->forward(in, torch::Tensor())).masked_fill(unavailable, kMaskedLogit);
     auto log_probs = torch::log_softmax(logits, -1);
     auto u = torch::rand(log_probs.sizes(), gen).clamp(1e-10, 1.0 - 1e-7);
     auto action = (log_probs - (-u.log()).log()).argmax(-1);  // Gumbel-max

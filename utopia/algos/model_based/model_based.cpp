@@ -21,6 +21,7 @@ namespace utopia::algos {
 namespace {
 
 constexpr double kMaskedLogit = -1e10;
+constexpr uint64_t kGreedySeed = 0x5eed;
 
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point start) {
@@ -58,6 +59,7 @@ ModelBased::ModelBased(const envs::EnvSpec& spec, ModelBasedOptions options, uin
       limit_(spec.episode_limit),
       rng_(seed),
       generator_(at::make_generator<at::CPUGeneratorImpl>(seed ^ 0x9e3779b97f4a7c15ULL)),
+      greedy_generator_(at::make_generator<at::CPUGeneratorImpl>(kGreedySeed)),
       replay_({spec.n_agents, spec.obs_dim, spec.state_dim, spec.n_actions, spec.episode_limit},
               options_.replay_episodes) {
   const auto& wc = options_.world_model;
@@ -95,6 +97,7 @@ int64_t ModelBased::horizon() const {
 }
 
 void ModelBased::begin_episodes(int num_envs) {
+  greedy_generator_.set_current_seed(kGreedySeed);
   act_envs_ = num_envs;
   act_step_ = 0;
   deter_ = torch::zeros({num_envs, options_.world_model.deter});
@@ -111,7 +114,8 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
   const int64_t e = num_envs, n = n_agents_, deter = options_.world_model.deter;
   std::vector<float> prev(static_cast<size_t>(e * n * n_actions_), 0.0f);
   for (size_t r = 0; r < last_actions_.size(); ++r)
-    if (last_actions_[r] >= 0) prev[r * static_cast<size_t>(n_actions_) + static_cast<size_t>(last_actions_[r])] = 1.0f;
+    if (last_actions_[r] >= 0)
+      prev[r * static_cast<size_t>(n_actions_) + static_cast<size_t>(last_actions_[r])] = 1.0f;
   auto prev_one_hot = blob(prev.data(), {e, n, n_actions_}, torch::kFloat32);
   auto x0 = purifier_->normalizer()->normalize(blob(obs, {e, n, obs_dim_}, torch::kFloat32));
   auto h = world_model_->rssm->deter_step(deter_, stoch_, prev_one_hot.flatten(1)).contiguous();
@@ -121,9 +125,10 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
       std::copy(hp + i * deter, hp + (i + 1) * deter,
                 act_context_.begin() + (i * (limit_ + 1) + act_step_) * deter);
   }
-  auto s_hat = purifier_->purify(x0, purifier_->context(prev_one_hot, h), generator_);
+  at::Generator& gen = explore ? generator_ : greedy_generator_;
+  auto s_hat = purifier_->purify(x0, purifier_->context(prev_one_hot, h), gen);
   auto posterior = world_model_->rssm->posterior(h, world_model_->embed(s_hat));
-  stoch_ = world_model_->rssm->sample(posterior, generator_);
+  stoch_ = world_model_->rssm->sample(posterior, gen);
   deter_ = h;
   if (explore && env_steps < options_.prefill_steps) {
     std::vector<float> uniform(static_cast<size_t>(e * n * n_actions_), 0.0f);
@@ -131,8 +136,8 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
   } else {
     auto logits =
         std::get<0>(actor_->forward(actor_inputs_with_id(s_hat), torch::Tensor())).contiguous();
-    choose_masked_actions(logits.data_ptr<float>(), avail, e * n, n_actions_, explore, rng_,
-                          probs_, actions);
+    choose_masked_actions(logits.data_ptr<float>(), avail, e * n, n_actions_, explore, rng_, probs_,
+                          actions);
   }
   std::copy(actions.begin(), actions.end(), last_actions_.begin());
   ++act_step_;
@@ -157,8 +162,8 @@ void ModelBased::observe(const data::EpisodeBatch& batch) {
   const double gamma = options_.return_gamma;
   for (int64_t i = 0; i < batch.n_episodes; ++i) {
     const int64_t slot = inserted_ % capacity, length = batch.length[static_cast<size_t>(i)];
-    auto src = blob(act_context_.data() + i * (limit_ + 1) * deter, {limit_ + 1, deter},
-                    torch::kFloat32);
+    auto src =
+        blob(act_context_.data() + i * (limit_ + 1) * deter, {limit_ + 1, deter}, torch::kFloat32);
     context_cache_[slot].copy_(src);
     // Discounted returns of the episode (the guidance V target); a time-limit cut is
     // the end of the data, not bootstrapped.
@@ -205,10 +210,15 @@ ModelBased::Sample ModelBased::sample_batch(const std::vector<int64_t>& slots) {
   auto own = one_hot_actions(s.data.actions, n_actions_);
   auto prev_own = torch::cat({torch::zeros_like(own.slice(1, 0, 1)), own}, 1);
   auto h = context_cache_.index_select(0, index).slice(1, 0, steps + 1);
-  s.context = purifier_
-                  ->context(prev_own.flatten(0, 1), h.flatten(0, 1))
+  s.context = purifier_->context(prev_own.flatten(0, 1), h.flatten(0, 1))
                   .view({b, steps + 1, n_agents_, -1});
   return s;
+}
+
+std::pair<torch::Tensor, torch::Tensor> ModelBased::replay_rows(int64_t max_episodes) {
+  Sample s = sample_batch(sample_slots(max_episodes));
+  auto rows = s.valid.flatten().nonzero().squeeze(1);
+  return {s.x0.flatten(0, 1).index_select(0, rows), s.context.flatten(0, 1).index_select(0, rows)};
 }
 
 torch::Tensor ModelBased::purify_valid(const Sample& s) {
@@ -242,13 +252,15 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
   const double return_scale = std::sqrt(return_sum_sq_ / std::max(1.0, reward_count_)) + 1e-3;
   g.reward = (s.data.reward / reward_scale).flatten();
   auto index = torch::tensor(s.slots, torch::kInt64);
-  g.value_target = (returns_cache_.index_select(0, index).slice(1, 0, steps) / return_scale).flatten();
+  g.value_target =
+      (returns_cache_.index_select(0, index).slice(1, 0, steps) / return_scale).flatten();
   g.mask = s.data.filled.flatten();
   // At most batch_rows transitions (and as many observation rows) per step.
   const int64_t limit = std::max<int64_t>(1, options_.diffusion.batch_rows / n_agents_);
   auto rows = g.mask.nonzero().squeeze(1);
   if (rows.size(0) > limit)
-    rows = rows.index_select(0, torch::randperm(rows.size(0), generator_, torch::kInt64).slice(0, 0, limit));
+    rows = rows.index_select(
+        0, torch::randperm(rows.size(0), generator_, torch::kInt64).slice(0, 0, limit));
   for (auto* t : {&g.obs, &g.next_obs, &g.joint_action, &g.reward, &g.value_target, &g.mask})
     *t = t->index_select(0, rows);
   return g;
@@ -256,14 +268,15 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
 
 void ModelBased::update_horizon(const std::vector<int64_t>& new_slots) {
   if (new_slots.empty()) return;
-  std::vector<int64_t> slots(new_slots.end() - std::min<ptrdiff_t>(
-                                                   static_cast<ptrdiff_t>(new_slots.size()),
-                                                   options_.world_model.batch_size),
-                             new_slots.end());
+  std::vector<int64_t> slots(
+      new_slots.end() - std::min<ptrdiff_t>(static_cast<ptrdiff_t>(new_slots.size()),
+                                            options_.world_model.batch_size),
+      new_slots.end());
   std::sort(slots.begin(), slots.end());
   slots.erase(std::unique(slots.begin(), slots.end()), slots.end());
   Sample s = sample_batch(slots);
-  const double error = world_model_->one_step_error(world_model_batch(s, purify_valid(s)), generator_);
+  const double error =
+      world_model_->one_step_error(world_model_batch(s, purify_valid(s)), generator_);
   const double k = options_.world_model.eval_error_ema;
   error_ema_ = error_ema_ < 0 ? error : k * error_ema_ + (1 - k) * error;
 }
@@ -281,7 +294,8 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
           0, torch::randperm(rows.size(0), generator_, torch::kInt64).slice(0, 0, limit));
     auto x0 = s.x0.flatten(0, 1).index_select(0, rows);
     auto ctx = s.context.flatten(0, 1).index_select(0, rows);
-    for (const auto& [k, v] : purifier_->train_step(x0, ctx, guidance_batch(s), generator_)) m[k] = v;
+    for (const auto& [k, v] : purifier_->train_step(x0, ctx, guidance_batch(s), generator_))
+      m[k] = v;
   }
   m["time/diffusion_guidance_ms"] = ms_since(t0);
   t0 = Clock::now();
@@ -291,8 +305,8 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
   WorldModelPass pass = world_model_->pass(world_model_batch(s, s_hat), generator_);
   world_model_optimizer_->zero_grad();
   pass.loss.backward();
-  m["world_model/grad_norm"] = torch::nn::utils::clip_grad_norm_(world_model_->parameters(),
-                                                                 options_.world_model.grad_clip);
+  m["world_model/grad_norm"] =
+      torch::nn::utils::clip_grad_norm_(world_model_->parameters(), options_.world_model.grad_clip);
   world_model_optimizer_->step();
   m["world_model/loss"] = pass.loss.item<double>();
   for (const auto& [k, v] : pass.metrics) m[k] = v;
@@ -304,8 +318,7 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
     auto index = torch::tensor(s.slots, torch::kInt64);
     auto cached = context_cache_.index_select(0, index);
     auto valid = pass.valid.unsqueeze(2);
-    cached.slice(1, 0, l).copy_(valid * pass.sequence.deter +
-                                (1 - valid) * cached.slice(1, 0, l));
+    cached.slice(1, 0, l).copy_(valid * pass.sequence.deter + (1 - valid) * cached.slice(1, 0, l));
     context_cache_.index_copy_(0, index, cached);
     // Imagination starts: non-terminal posterior states, drawn with replacement.
     auto candidates = (pass.valid * pass.cont_target).flatten().nonzero().squeeze(1);
@@ -340,7 +353,8 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
     value_norm_->update(returns, ib.alive);
     m["imagination/return"] = (returns.select(1, 0)).mean().item<double>();
     m["imagination/length"] = ib.alive.sum(1).mean().item<double>();
-    m["imagination/reward"] = ((ib.reward * ib.alive).sum() / ib.alive.sum().clamp_min(1)).item<double>();
+    m["imagination/reward"] =
+        ((ib.reward * ib.alive).sum() / ib.alive.sum().clamp_min(1)).item<double>();
     returns = value_norm_->normalize(returns);
     old_values = raw.slice(1, 0, horizon_now);
     advantages = masked_normalize(advantages, ib.alive);
@@ -357,19 +371,21 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
     auto order = torch::randperm(s, generator_, torch::kInt64);
     for (int64_t g = 0; g < groups; ++g) {
       auto idx = order.slice(0, g * s / groups, (g + 1) * s / groups);
-      auto logits = std::get<0>(actor_->forward(ib.actor_inputs.index_select(0, idx), torch::Tensor()));
-      auto log_probs_all =
-          torch::log_softmax(logits.masked_fill(ib.unavailable.index_select(0, idx), kMaskedLogit), -1);
+      auto logits =
+          std::get<0>(actor_->forward(ib.actor_inputs.index_select(0, idx), torch::Tensor()));
+      auto log_probs_all = torch::log_softmax(
+          logits.masked_fill(ib.unavailable.index_select(0, idx), kMaskedLogit), -1);
       PpoLossInput in;
-      in.log_probs = log_probs_all.gather(-1, ib.actions.index_select(0, idx).unsqueeze(-1)).squeeze(-1);
+      in.log_probs =
+          log_probs_all.gather(-1, ib.actions.index_select(0, idx).unsqueeze(-1)).squeeze(-1);
       in.entropy = -(log_probs_all.exp() * log_probs_all).sum(-1);
       in.old_log_probs = ppo ? ib.log_probs.index_select(0, idx) : in.log_probs.detach();
       in.advantages = advantages.index_select(0, idx).unsqueeze(2).expand_as(in.log_probs);
       in.policy_mask = policy_mask.index_select(0, idx);
-      in.values = std::get<0>(critic_->forward(
-                                  ib.features.index_select(0, idx).slice(1, 0, horizon_now),
-                                  torch::Tensor()))
-                      .squeeze(-1);
+      in.values =
+          std::get<0>(critic_->forward(ib.features.index_select(0, idx).slice(1, 0, horizon_now),
+                                       torch::Tensor()))
+              .squeeze(-1);
       in.old_values = old_values.index_select(0, idx);
       in.returns = returns.index_select(0, idx);
       in.value_mask = ib.alive.index_select(0, idx);
@@ -435,15 +451,30 @@ std::vector<MetricRow> ModelBased::train(int64_t env_steps, int64_t /*episodes*/
 }
 
 std::vector<std::string> ModelBased::metric_names() const {
-  std::vector<std::string> names = {
-      "world_model/loss",        "world_model/decoder_loss", "world_model/reward_loss",
-      "world_model/cont_loss",   "world_model/avail_loss",   "world_model/kl",
-      "world_model/grad_norm",   "world_model/heldout_error", "imagination/horizon",
-      "imagination/length",      "imagination/return",       "imagination/reward",
-      "losses/policy_loss",      "losses/value_loss",        "losses/entropy",
-      "losses/approx_kl",        "losses/clipfrac",          "time/act_ms",
-      "time/diffusion_guidance_ms", "time/purify_ms",        "time/world_model_ms",
-      "time/imagination_ms",     "time/behaviour_ms",        "time/horizon_eval_ms"};
+  std::vector<std::string> names = {"world_model/loss",
+                                    "world_model/decoder_loss",
+                                    "world_model/reward_loss",
+                                    "world_model/cont_loss",
+                                    "world_model/avail_loss",
+                                    "world_model/kl",
+                                    "world_model/grad_norm",
+                                    "world_model/heldout_error",
+                                    "imagination/horizon",
+                                    "imagination/length",
+                                    "imagination/return",
+                                    "imagination/reward",
+                                    "losses/policy_loss",
+                                    "losses/value_loss",
+                                    "losses/entropy",
+                                    "losses/approx_kl",
+                                    "losses/clipfrac",
+                                    "time/act_ms",
+                                    "time/diffusion_guidance_ms",
+                                    "time/purify_ms",
+                                    "time/world_model_ms",
+                                    "time/imagination_ms",
+                                    "time/behaviour_ms",
+                                    "time/horizon_eval_ms"};
   if (purifier_->uses_diffusion() || options_.purifier == "vae_shared")
     names.push_back("diffusion/loss");
   if (options_.purifier == "guided_diffusion")
@@ -455,7 +486,8 @@ std::vector<std::string> ModelBased::metric_names() const {
 
 std::vector<std::pair<std::string, torch::nn::Module*>> ModelBased::all_modules() const {
   auto out = purifier_->modules();
-  for (const auto& [name, m] : std::initializer_list<std::pair<const char*, const torch::nn::Module*>>{
+  for (const auto& [name, m] :
+       std::initializer_list<std::pair<const char*, const torch::nn::Module*>>{
            {"world_model", world_model_.get()},
            {"actor", actor_.get()},
            {"critic", critic_.get()},
@@ -474,8 +506,7 @@ std::vector<std::pair<std::string, torch::optim::Optimizer*>> ModelBased::all_op
 
 void ModelBased::save(torch::serialize::OutputArchive& archive) const {
   for (const auto& [name, module] : all_modules()) write_module(archive, name, *module);
-  for (const auto& [name, optimizer] : all_optimizers())
-    write_optimizer(archive, name, *optimizer);
+  for (const auto& [name, optimizer] : all_optimizers()) write_optimizer(archive, name, *optimizer);
   torch::serialize::OutputArchive replay;
   replay_.save(replay);
   archive.write("replay", replay);
@@ -483,8 +514,9 @@ void ModelBased::save(torch::serialize::OutputArchive& archive) const {
   archive.write("returns_cache", returns_cache_);
   write_rng(archive, "rng", rng_);
   archive.write("generator", generator_.get_state());
-  archive.write("counters", torch::tensor({inserted_, last_env_steps_, model_updates_,
-                                           behaviour_updates_}, torch::kInt64));
+  archive.write("counters",
+                torch::tensor({inserted_, last_env_steps_, model_updates_, behaviour_updates_},
+                              torch::kInt64));
   archive.write("reals", torch::tensor({reward_sum_sq_, return_sum_sq_, reward_count_,
                                         model_credit_, behaviour_credit_, error_ema_},
                                        torch::kFloat64));

@@ -53,6 +53,9 @@ class ModelBased final : public Algorithm {
   const ModelBasedOptions& options() const { return options_; }
   int64_t horizon() const;
   int64_t replay_size() const { return replay_.size(); }
+  // Normalised observations and purifier contexts of every observed step of up to
+  // `max_episodes` replay episodes: ([R, N, O], [R, N, C]).
+  std::pair<torch::Tensor, torch::Tensor> replay_rows(int64_t max_episodes);
 
  private:
   struct Sample {
@@ -79,8 +82,12 @@ class ModelBased final : public Algorithm {
   modules::PolicyNet actor_{nullptr}, critic_{nullptr};
   modules::ValueNormalizer value_norm_{nullptr};
   std::unique_ptr<torch::optim::Adam> world_model_optimizer_, actor_optimizer_, critic_optimizer_;
-  std::mt19937_64 rng_;       // acting, replay sampling
-  at::Generator generator_;   // every torch sampling op
+  std::mt19937_64 rng_;      // acting, replay sampling
+  at::Generator generator_;  // every torch sampling op of training and exploring
+  // Greedy acting draws its diffusion and latent noise from a generator reseeded at every
+  // begin_episodes(): evaluation is a function of the parameters alone and leaves the
+  // training generator untouched.
+  at::Generator greedy_generator_;
   data::EpisodeBuffer replay_;
   torch::Tensor context_cache_;  // [capacity, T+1, deter]: h_t at acting time, refreshed by passes
   torch::Tensor returns_cache_;  // [capacity, T]: discounted returns (the guidance V target)

@@ -8,8 +8,9 @@ namespace utopia::algos {
 ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& name) {
   ModelBasedOptions o;
   if (name == "dreamer_ma") o.purifier = "shared_encoder";
-  o.purifier = c.choice("purifier", o.purifier,
-                        {"guided_diffusion", "diffusion", "vae_shared", "shared_encoder", "identity"});
+  o.purifier =
+      c.choice("purifier", o.purifier,
+               {"guided_diffusion", "diffusion", "vae_shared", "shared_encoder", "identity"});
   if (o.purifier == "diffusion") o.guidance.scale = 0.0;
   o.prefill_steps = c.integer("prefill_steps", o.prefill_steps, 0);
   o.model_updates_per_step = c.real("model_updates_per_step", o.model_updates_per_step, 0.0, 1e4);

@@ -22,15 +22,17 @@ struct DiffusionConfig {
   std::string sampler = "ddpm";     // "ddpm" | "ddim" (deterministic, ddim_steps jumps)
   int64_t ddim_steps = 3;
   std::vector<int64_t> widths = {128, 64};
-  bool condition_on_global = true;  // context includes the RSSM state h (else own last action and id only)
+  bool condition_on_global =
+      true;  // context includes the RSSM state h (else own last action and id only)
   double lr = 1e-3;
-  int64_t batch_rows = 1024;        // observation rows per diffusion/guidance step
+  int64_t batch_rows = 1024;  // observation rows per diffusion/guidance step
 };
 
 struct GuidanceConfig {
   double scale = 10.0;
-  std::string step = "first_order";  // "first_order": mu + s Sigma g(mu) | "exact": mu / (1 + 2 s w Sigma)
-  double beta = 1e-2;                // bottleneck on sum_f w_x[f]
+  std::string step =
+      "first_order";   // "first_order": mu + s Sigma g(mu) | "exact": mu / (1 + 2 s w Sigma)
+  double beta = 1e-2;  // bottleneck on sum_f w_x[f]
   int64_t hidden = 128;
   double lr = 1e-3;        // predictors
   double split_lr = 1e-2;  // split logits
@@ -90,9 +92,9 @@ struct ModelBasedOptions {
   WorldModelConfig world_model;
   HorizonConfig horizon;
   BehaviourConfig behaviour;
-  int64_t vae_latent = 16;   // vae_shared: latent size per agent
+  int64_t vae_latent = 16;  // vae_shared: latent size per agent
   double vae_beta = 1.0;
-  int64_t prefill_steps = 5000;          // uniform random actions before learning starts
+  int64_t prefill_steps = 5000;            // uniform random actions before learning starts
   double model_updates_per_step = 0.0625;  // world-model (+ diffusion, guidance) steps per env step
   double behaviour_updates_per_step = 0.0625;  // behaviour phases per env step
   int64_t replay_episodes = 5000;

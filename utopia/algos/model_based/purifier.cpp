@@ -22,8 +22,8 @@ ObsNormalizerImpl::ObsNormalizerImpl(int64_t n_agents, int64_t obs_dim,
 
 void ObsNormalizerImpl::update(const torch::Tensor& obs) {
   auto x = obs.to(torch::kFloat64);  // [R, N, O]
-  count_.index_add_(0, agent_type_, torch::full({x.size(1), 1}, static_cast<double>(x.size(0)),
-                                                torch::kFloat64));
+  count_.index_add_(0, agent_type_,
+                    torch::full({x.size(1), 1}, static_cast<double>(x.size(0)), torch::kFloat64));
   sum_.index_add_(0, agent_type_, x.sum(0));
   sum_sq_.index_add_(0, agent_type_, x.pow(2).sum(0));
 }
@@ -106,8 +106,8 @@ torch::Tensor Purifier::purify(const torch::Tensor& x0, const torch::Tensor& con
   const int64_t r = x0.size(0), n = x0.size(1), o = x0.size(2);
   auto rows = x0.reshape({r * n, o});
   auto ctx = context.reshape({r * n, context.size(2)});
-  auto nw = guidance_ ? guidance_->noise_weight().detach().repeat({r, 1})
-                      : torch::zeros({r * n, o});
+  auto nw =
+      guidance_ ? guidance_->noise_weight().detach().repeat({r, 1}) : torch::zeros({r * n, o});
   auto eps = torch::randn(rows.sizes(), generator, rows.options());
   auto start = torch::full({r * n}, purify_from, torch::kInt64);
   auto x = schedule_.q_sample(rows, start, eps);

@@ -44,8 +44,8 @@ TORCH_MODULE(ObsNormalizer);
 
 struct PurifierShape {
   int64_t n_agents = 0, obs_dim = 0, n_actions = 0;
-  int64_t global_context_dim = 0;    // the RSSM state h appended to the context (0: none)
-  std::vector<int64_t> agent_type;   // per agent (pooling of statistics and split weights)
+  int64_t global_context_dim = 0;   // the RSSM state h appended to the context (0: none)
+  std::vector<int64_t> agent_type;  // per agent (pooling of statistics and split weights)
 };
 
 class Purifier {
@@ -56,7 +56,8 @@ class Purifier {
   double guidance_scale() const;
   ObsNormalizer& normalizer() { return normalizer_; }
   // [R, N, A] one-hot last actions, [R, H] model state -> [R, N, context_dim]
-  torch::Tensor context(const torch::Tensor& prev_action_one_hot, const torch::Tensor& global) const;
+  torch::Tensor context(const torch::Tensor& prev_action_one_hot,
+                        const torch::Tensor& global) const;
   // x0 [R, N, O] normalised -> purified [R, N, O] (no gradients).
   torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
                        at::Generator& generator);

@@ -38,12 +38,12 @@ WorldModelImpl::WorldModelImpl(const WorldModelConfig& c, WorldModelShape s)
   decoder_ =
       register_module("decoder", modules::Mlp(modules::MlpOptions{f + n, o, h, 2, true, false}));
   const bool two_hot = c.reward_head == "two_hot";
-  reward_ = register_module(
-      "reward",
-      modules::Mlp(modules::MlpOptions{f + n * a, two_hot ? two_hot_.bins() : 1, h, 2, true, true}));
+  reward_ =
+      register_module("reward", modules::Mlp(modules::MlpOptions{
+                                    f + n * a, two_hot ? two_hot_.bins() : 1, h, 2, true, true}));
   cont_ = register_module("cont", modules::Mlp(modules::MlpOptions{f, 1, h, 2, true, false}));
-  avail_ = register_module("avail",
-                           modules::Mlp(modules::MlpOptions{f + n + a, a, h, 2, true, false}));
+  avail_ =
+      register_module("avail", modules::Mlp(modules::MlpOptions{f + n + a, a, h, 2, true, false}));
 }
 
 torch::Tensor WorldModelImpl::embed(const torch::Tensor& s_hat) {
@@ -120,24 +120,22 @@ WorldModelPass WorldModelImpl::pass(const WorldModelBatch& b, at::Generator& gen
   auto step_feat = feat.slice(1, 0, steps);
   auto joint = b.actions.flatten(2);
   auto raw = reward_raw(step_feat, joint);
-  auto reward_loss =
-      config_.reward_head == "two_hot"
-          ? masked_mean(two_hot_.loss(raw, b.reward), b.filled)
-          : masked_mean((raw.squeeze(-1) - b.reward).pow(2), b.filled);
-  auto cont_loss = masked_mean(
-      torch::binary_cross_entropy_with_logits(cont_logit(feat), out.cont_target, {}, {},
-                                              at::Reduction::None),
-      out.valid);
+  auto reward_loss = config_.reward_head == "two_hot"
+                         ? masked_mean(two_hot_.loss(raw, b.reward), b.filled)
+                         : masked_mean((raw.squeeze(-1) - b.reward).pow(2), b.filled);
+  auto cont_loss = masked_mean(torch::binary_cross_entropy_with_logits(
+                                   cont_logit(feat), out.cont_target, {}, {}, at::Reduction::None),
+                               out.valid);
   auto prev_own = torch::cat({torch::zeros_like(b.actions.slice(1, 0, 1)), b.actions}, 1);
-  auto avail_loss = masked_mean(
-      torch::binary_cross_entropy_with_logits(avail_logits(feat, prev_own), b.avail, {}, {},
-                                              at::Reduction::None)
-          .sum({2, 3}),
-      out.valid);
+  auto avail_loss =
+      masked_mean(torch::binary_cross_entropy_with_logits(avail_logits(feat, prev_own), b.avail, {},
+                                                          {}, at::Reduction::None)
+                      .sum({2, 3}),
+                  out.valid);
   torch::Tensor kl;
   modules::KlOptions k{config_.kl_dynamics, config_.kl_representation, config_.free_bits};
-  auto kl_loss = masked_mean(
-      modules::kl_loss(seq.posterior, seq.prior, config_.gaussian, k, &kl), out.valid);
+  auto kl_loss =
+      masked_mean(modules::kl_loss(seq.posterior, seq.prior, config_.gaussian, k, &kl), out.valid);
   out.loss = decoder_loss + reward_loss + cont_loss + avail_loss + kl_loss;
   out.metrics["world_model/decoder_loss"] = decoder_loss.item<double>();
   out.metrics["world_model/reward_loss"] = reward_loss.item<double>();

@@ -1,0 +1,36 @@
+// What the purifier of a trained model-based run filters out (`utopia inspect-filter`).
+// For each feature group (the task's own features, and each noise wrapper's added
+// features, grouped by name), resample that group's inputs across replay rows and
+// purify both versions with the same sampling noise. The group's relative sensitivity
+// is mean |change of the purified observation on the group| / mean |change of its
+// input|: near 1 for what the purifier keeps, near 0 for what it filters out.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+namespace utopia::algos {
+class ModelBased;
+}
+namespace utopia::envs {
+struct EnvSpec;
+}
+
+namespace utopia::runner {
+
+struct InspectFilterOptions {
+  int64_t episodes = 64;             // replay episodes whose observations are used
+  std::vector<int64_t> purify_from;  // d* values to report (empty: the run's own)
+  std::vector<double> scales;        // guidance scales to report (empty: the run's own)
+  uint64_t seed = 1;                 // sampling noise and the resampling permutation
+};
+
+// A JSON report: {"groups": [{name, features}], "sweep": [{purify_from, scale,
+// sensitivity: {group: value}}], "split": {feature: [w_x, w_y, w_z] of agent 0} }.
+nlohmann::json inspect_filter(algos::ModelBased& algorithm, const envs::EnvSpec& spec,
+                              const InspectFilterOptions& options);
+
+}  // namespace utopia::runner
