@@ -1,6 +1,7 @@
 // The diffusion parts of UTOPIA against hand-computed values: the noise schedules,
 // the reverse steps, a denoiser that learns a 2-D Gaussian mixture, the purity
 // gradient against finite differences, and guided sampling with a hand-set split.
+#include <algorithm>
 #include <cmath>
 
 #include <ATen/CPUGeneratorImpl.h>
@@ -11,6 +12,10 @@
 #include "modules/guidance_model.h"
 #include "modules/guided_sampling.h"
 #include "modules/unet_mlp_denoiser.h"
+#include "utopia/algos/algorithm.h"
+#include "utopia/data/episode_batch.h"
+#include "utopia/runner/episode_runner.h"
+#include "utopia/runner/experiment.h"
 
 using namespace utopia;
 using modules::BetaSchedule;
@@ -155,4 +160,86 @@ TEST_CASE("guided sampling pulls a noise feature to its mean and keeps a task fe
                                    << out_guided[1].item<double>());
       REQUIRE(std::abs(out_guided[1].item<double>()) < 0.5 * 2.0);
     }
+}
+
+TEST_CASE("the learned split moves mmdp's AR(1) distractors out of x and keeps the task",
+          "[algos][guidance][learning]") {
+  // 1600 random-policy episodes of mmdp (-1, 20) with 4 distractors per agent; 6000
+  // split steps (Adam 1e-3 predictors, 1e-2 split, as the design's prototype).
+  torch::manual_seed(1);
+  auto x = runner::parse_experiment({{"env",
+                                      {{"name", "mmdp"},
+                                       {"goal_reward", 20},
+                                       {"wrappers", {{{"name", "distractors"}, {"k", 4}}}}}},
+                                     {"algo", {{"name", "random"}}},
+                                     {"train", {{"env_steps", 0}}}},
+                                    "split");
+  const auto spec = x.make_env()->spec();
+  auto policy = x.make_algorithm(spec, 3);
+  runner::EpisodeRunner runner(x.make_env, 40, 7);
+  const int64_t n = spec.n_agents, o = spec.obs_dim, a = spec.n_actions, limit = spec.episode_limit;
+  std::vector<torch::Tensor> obs, next, act, rew, ret;
+  data::EpisodeBatch batch;
+  for (int round = 0; round < 40; ++round) {
+    runner.run(*policy, 0, true, &batch);
+    auto ob = torch::from_blob(batch.obs.data(), {40, limit + 1, n, o}).clone();
+    auto ac = torch::from_blob(batch.actions.data(), {40, limit, n}, torch::kInt64).clone();
+    auto r = torch::from_blob(batch.reward.data(), {40, limit}).clone();
+    auto filled = torch::from_blob(batch.filled.data(), {40, limit}).clone();
+    auto g = torch::zeros({40, limit});
+    auto running = torch::zeros({40});
+    for (int64_t t = limit - 1; t >= 0; --t) {
+      running = r.select(1, t) + 0.99 * running * filled.select(1, t);
+      g.select(1, t).copy_(running);
+    }
+    auto rows = filled.flatten().nonzero().squeeze(1);
+    obs.push_back(ob.slice(1, 0, limit).flatten(0, 1).index_select(0, rows));
+    next.push_back(ob.slice(1, 1).flatten(0, 1).index_select(0, rows));
+    act.push_back(
+        torch::one_hot(ac.flatten(0, 1).index_select(0, rows), a).flatten(1).to(torch::kFloat32));
+    rew.push_back(r.flatten().index_select(0, rows));
+    ret.push_back(g.flatten().index_select(0, rows));
+  }
+  auto all_obs = torch::cat(obs), all_next = torch::cat(next), all_act = torch::cat(act);
+  auto all_rew = torch::cat(rew), all_ret = torch::cat(ret);
+  auto mean = all_obs.mean(0), std = all_obs.std(0).clamp_min(0.01);
+  auto norm = [&](const torch::Tensor& t) { return (t - mean) / std; };
+  modules::GuidanceModelOptions go;
+  go.n_agents = n;
+  go.obs_dim = o;
+  go.n_actions = a;
+  go.hidden = 64;
+  modules::GuidanceModel model(go);
+  torch::optim::Adam predictors(model->predictor_parameters(), torch::optim::AdamOptions(1e-3));
+  torch::optim::Adam split(model->split_parameters(), torch::optim::AdamOptions(1e-2));
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(2);
+  const int64_t rows = all_obs.size(0);
+  const int kSteps = 6000;
+  for (int step = 0; step < kSteps; ++step) {
+    auto idx = torch::randint(0, rows, {256}, gen, torch::kInt64);
+    modules::GuidanceBatch b{norm(all_obs.index_select(0, idx)),
+                             all_act.index_select(0, idx),
+                             norm(all_next.index_select(0, idx)),
+                             all_rew.index_select(0, idx) / all_rew.pow(2).mean().sqrt(),
+                             all_ret.index_select(0, idx) / all_ret.pow(2).mean().sqrt(),
+                             torch::ones({256})};
+    auto losses = model->losses(b);
+    split.zero_grad();
+    losses.split.backward();
+    predictors.zero_grad();
+    losses.predictors.backward();
+    split.step();
+    predictors.step();
+  }
+  auto w_x = model->agent_weights().select(2, 0).detach();  // [N, O]
+  std::vector<int64_t> noise(spec.noise_obs_features.begin(), spec.noise_obs_features.end()), task;
+  for (int64_t f = 0; f < o; ++f)
+    if (std::find(noise.begin(), noise.end(), f) == noise.end()) task.push_back(f);
+  const double noise_x = w_x.index_select(1, torch::tensor(noise)).max().item<double>();
+  const double task_x = w_x.index_select(1, torch::tensor(task)).mean().item<double>();
+  INFO("w_x " << w_x);
+  // With 400 episodes instead of 1600 the predictors overfit to the distractors and the
+  // split keeps them (w_x 0.4-0.75): the split needs data.
+  REQUIRE(noise_x < 0.1);
+  REQUIRE(task_x > 0.3);
 }
