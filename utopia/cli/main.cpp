@@ -150,7 +150,8 @@ int cmd_inspect_filter(const std::string& run_dir, const runner::InspectFilterOp
   std::printf("purifier of %s (%s, purifier %s on %s), checkpoint %s\n", x.name.c_str(),
               x.algo_name.c_str(), model_based->options().purifier.c_str(), x.env_name.c_str(),
               path.c_str());
-  std::printf("relative sensitivity of the purified observation to each group's inputs\n");
+  std::printf("relative sensitivity of the purified observation to each group's inputs (%s step)\n",
+              report["sweep"][0]["step"].get<std::string>().c_str());
   std::printf("  %-12s %-8s", "purify_from", "scale");
   for (const auto& g : report["groups"]) std::printf(" %12s", g["name"].get<std::string>().c_str());
   std::printf("\n");
@@ -332,6 +333,8 @@ int main(int argc, char** argv) {
                       "noise steps d* to sweep (default: the run's)");
   inspect->add_option("--scale", inspect_options.scales,
                       "guidance scales to sweep (default: the run's)");
+  inspect->add_option("--step", inspect_options.step, "guidance step rule (default: the run's)")
+      ->check(CLI::IsMember({"first_order", "exact"}));
   inspect->add_option("--seed", inspect_options.seed, "sampling seed")->capture_default_str();
   inspect->add_flag("--json", inspect_json, "print the report as JSON");
 

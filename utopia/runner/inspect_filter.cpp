@@ -46,6 +46,7 @@ nlohmann::json inspect_filter(algos::ModelBased& algorithm, const envs::EnvSpec&
   if (froms.empty()) froms.push_back(mo.diffusion.purify_from);
   std::vector<double> scales = o.scales;
   if (scales.empty()) scales.push_back(algorithm.purifier().guidance_scale());
+  const bool exact = o.step.empty() ? algorithm.purifier().exact_guidance() : o.step == "exact";
   auto gen = at::make_generator<at::CPUGeneratorImpl>(o.seed);
   auto permutation = torch::randperm(x0.size(0), gen, torch::kInt64);
 
@@ -56,15 +57,16 @@ nlohmann::json inspect_filter(algos::ModelBased& algorithm, const envs::EnvSpec&
       if (from < 1 || from > mo.diffusion.steps)
         throw UserError("inspect-filter: --purify-from must be in 1.." +
                         std::to_string(mo.diffusion.steps) + ", got " + std::to_string(from));
-      nlohmann::json entry = {{"purify_from", from}, {"scale", scale}};
+      nlohmann::json entry = {
+          {"purify_from", from}, {"scale", scale}, {"step", exact ? "exact" : "first_order"}};
       auto g0 = gen.clone();
-      auto base = algorithm.purifier().purify(x0, context, g0, from, scale);
+      auto base = algorithm.purifier().purify(x0, context, g0, from, scale, exact);
       for (const auto& g : names) {
         auto index = torch::tensor(groups[g], torch::kInt64);
         auto resampled = x0.clone();
         resampled.index_copy_(2, index, x0.index_select(0, permutation).index_select(2, index));
         auto g1 = gen.clone();
-        auto out = algorithm.purifier().purify(resampled, context, g1, from, scale);
+        auto out = algorithm.purifier().purify(resampled, context, g1, from, scale, exact);
         const double input_change =
             (resampled - x0).index_select(2, index).abs().mean().item<double>();
         const double output_change =

@@ -94,11 +94,13 @@ torch::Tensor Purifier::context(const torch::Tensor& prev_action_one_hot,
 
 torch::Tensor Purifier::purify(const torch::Tensor& x0, const torch::Tensor& context,
                                at::Generator& generator) {
-  return purify(x0, context, generator, options_.diffusion.purify_from, guidance_scale());
+  return purify(x0, context, generator, options_.diffusion.purify_from, guidance_scale(),
+                exact_guidance());
 }
 
 torch::Tensor Purifier::purify(const torch::Tensor& x0, const torch::Tensor& context,
-                               at::Generator& generator, int64_t purify_from, double scale) {
+                               at::Generator& generator, int64_t purify_from, double scale,
+                               bool exact) {
   torch::NoGradGuard no_grad;
   if (options_.purifier == "vae_shared")
     return vae_decoder_->forward(vae_encoder_->forward(x0).chunk(2, -1)[0]);
@@ -113,7 +115,7 @@ torch::Tensor Purifier::purify(const torch::Tensor& x0, const torch::Tensor& con
   auto x = schedule_.q_sample(rows, start, eps);
   modules::GuidedSamplingOptions g;
   g.scale = scale;
-  g.exact = options_.guidance.step == "exact";
+  g.exact = exact;
   g.ddim = options_.diffusion.sampler == "ddim";
   g.ddim_steps = options_.diffusion.ddim_steps;
   auto eps_fn = [&](const torch::Tensor& xd, int64_t d) {

@@ -61,9 +61,11 @@ class Purifier {
   // x0 [R, N, O] normalised -> purified [R, N, O] (no gradients).
   torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
                        at::Generator& generator);
-  // The same with an explicit starting noise step and guidance scale (inspect-filter sweeps).
+  // The same with an explicit starting noise step, guidance scale and step rule
+  // (inspect-filter sweeps).
   torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
-                       at::Generator& generator, int64_t purify_from, double scale);
+                       at::Generator& generator, int64_t purify_from, double scale, bool exact);
+  bool exact_guidance() const { return options_.guidance.step == "exact"; }
   // One step of the diffusion (or VAE) and guidance losses on rows x0 [R, N, O].
   MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
                        const modules::GuidanceBatch& guidance, at::Generator& generator);
