@@ -52,14 +52,29 @@ LatentStats RssmImpl::posterior(const torch::Tensor& deter, const torch::Tensor&
   return latent_stats(posterior_->forward(torch::cat({deter, embed}, -1)), options_);
 }
 
-torch::Tensor RssmImpl::sample(const LatentStats& s, at::Generator& generator) const {
-  if (options_.gaussian) return s.a + s.b * torch::randn(s.a.sizes(), generator, s.a.options());
-  auto u = torch::rand(s.a.sizes(), generator, s.a.options()).clamp(1e-10, 1.0 - 1e-7);
-  auto index = (s.a - (-u.log()).log()).argmax(-1, /*keepdim=*/true);
-  auto one_hot = torch::zeros_like(s.a).scatter_(-1, index, 1.0);
+torch::Tensor RssmImpl::noise(std::vector<int64_t> shape, at::Generator& generator) const {
+  if (options_.gaussian) {
+    shape.push_back(options_.gaussian_dim);
+    return torch::randn(shape, generator, torch::kFloat32);
+  }
+  shape.push_back(options_.groups);
+  shape.push_back(options_.classes);
+  auto u = torch::rand(shape, generator, torch::kFloat32).clamp(1e-10, 1.0 - 1e-7);
+  return -(-u.log()).log();  // Gumbel(0, 1)
+}
+
+torch::Tensor RssmImpl::sample_with_noise(const LatentStats& s, const torch::Tensor& noise) const {
+  if (options_.gaussian) return s.a + s.b * noise;
+  auto index = (s.a + noise).argmax(-1, /*keepdim=*/true);  // Gumbel-max
   auto probs = s.a.exp();
-  auto straight_through = one_hot + probs - probs.detach();
-  return straight_through.flatten(-2);
+  auto one_hot = torch::zeros_like(probs).scatter_(-1, index, 1.0);
+  return (one_hot + (probs - probs.detach())).flatten(-2);  // straight-through
+}
+
+torch::Tensor RssmImpl::sample(const LatentStats& s, at::Generator& generator) const {
+  std::vector<int64_t> shape = s.a.sizes().vec();
+  shape.resize(shape.size() - (options_.gaussian ? 1 : 2));
+  return sample_with_noise(s, noise(shape, generator));
 }
 
 RssmSequence RssmImpl::observe(const torch::Tensor& embed, const torch::Tensor& prev_action,
@@ -67,30 +82,25 @@ RssmSequence RssmImpl::observe(const torch::Tensor& embed, const torch::Tensor& 
   const int64_t b = embed.size(0), steps = embed.size(1);
   auto deter = torch::zeros({b, options_.deter}, embed.options());
   auto stoch = torch::zeros({b, stoch_dim()}, embed.options());
-  std::vector<torch::Tensor> deters, stochs, post_a, post_b, prior_a, prior_b;
+  // Only what feeds the next step stays in the scan; the prior is a function of the
+  // deterministic states alone and runs once over the whole sequence afterwards.
+  std::vector<torch::Tensor> deters, stochs, post_a, post_b;
+  auto noise_all = noise({steps, b}, generator);  // one draw for the whole scan
   for (int64_t t = 0; t < steps; ++t) {
     deter = deter_step(deter, stoch, prev_action.select(1, t));
-    auto p = prior(deter);
     auto q = posterior(deter, embed.select(1, t));
-    stoch = sample(q, generator);
+    stoch = sample_with_noise(q, noise_all[t]);
     deters.push_back(deter);
     stochs.push_back(stoch);
     post_a.push_back(q.a);
-    prior_a.push_back(p.a);
-    if (options_.gaussian) {
-      post_b.push_back(q.b);
-      prior_b.push_back(p.b);
-    }
+    if (options_.gaussian) post_b.push_back(q.b);
   }
   RssmSequence out;
   out.deter = torch::stack(deters, 1);
   out.stoch = torch::stack(stochs, 1);
   out.posterior.a = torch::stack(post_a, 1);
-  out.prior.a = torch::stack(prior_a, 1);
-  if (options_.gaussian) {
-    out.posterior.b = torch::stack(post_b, 1);
-    out.prior.b = torch::stack(prior_b, 1);
-  }
+  if (options_.gaussian) out.posterior.b = torch::stack(post_b, 1);
+  out.prior = prior(out.deter);
   return out;
 }
 

@@ -61,6 +61,10 @@ class RssmImpl : public torch::nn::Module {
   LatentStats posterior(const torch::Tensor& deter, const torch::Tensor& embed);
   // A differentiable sample of z (straight-through for categorical, reparameterised for Gaussian).
   torch::Tensor sample(const LatentStats& stats, at::Generator& generator) const;
+  // The same from pre-drawn noise: Gumbel noise (categorical) or N(0, 1) (Gaussian) of the
+  // stats' shape; noise(shape) draws it.
+  torch::Tensor sample_with_noise(const LatentStats& stats, const torch::Tensor& noise) const;
+  torch::Tensor noise(std::vector<int64_t> batch_shape, at::Generator& generator) const;
   // The posterior pass over sequences: embed [B, T, E], prev_action [B, T, A] (the
   // action before step t; zeros at t = 0), starting from the zero state.
   RssmSequence observe(const torch::Tensor& embed, const torch::Tensor& prev_action,
