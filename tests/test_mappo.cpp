@@ -7,7 +7,7 @@
 #include <catch2/catch.hpp>
 
 #include "modules/value_normalizer.h"
-#include "run_test_util.h"
+#include "resume_check.h"
 #include "utopia/algos/mappo/gae.h"
 #include "utopia/algos/mappo/mappo.h"
 #include "utopia/algos/mappo/ppo_loss.h"
@@ -93,33 +93,12 @@ TEST_CASE("MAPPO: a run stopped at N and resumed to 2N equals the uninterrupted 
                       {"hidden", 16},
                       {"recurrent", recurrent}};
     auto x = runner::parse_experiment(config, "mappo_resume");
-    std::string full = test::fresh_dir("mappo_full"), parts = test::fresh_dir("mappo_parts");
-    runner::TrainerOptions quiet;
-    quiet.quiet = true;
-    REQUIRE(runner::train(x, full, quiet).finished);
-    auto stop = quiet;
-    stop.stop_when = [](int64_t steps) { return steps >= 600; };
-    REQUIRE_FALSE(runner::train(x, parts, stop).finished);
-    auto resume = quiet;
-    resume.resume = true;
-    REQUIRE(runner::train(x, parts, resume).finished);
-    auto rows_a = read_metrics_jsonl((fs::path(full) / "metrics.jsonl").string());
-    auto rows_b = read_metrics_jsonl((fs::path(parts) / "metrics.jsonl").string());
-    REQUIRE(rows_a.size() == rows_b.size());
-    REQUIRE(rows_a.size() >= 8);
-    for (size_t i = 0; i < rows_a.size(); ++i)
-      for (const auto& [key, value] : rows_a[i]) {
-        if (key == "wall_seconds" || key == "charts/SPS") continue;
-        double other = rows_b[i].at(key);
-        INFO("row " << i << " " << key);
-        REQUIRE((value == other || (std::isnan(value) && std::isnan(other))));
-      }
-    auto last = [&](const std::string& dir) {
-      auto algorithm = x.make_algorithm(x.make_env()->spec(), 0);
-      runner::load_algorithm(list_checkpoints((fs::path(dir) / "checkpoints").string()).back().path,
-                             *algorithm);
-      return algorithm->parameter_snapshot();
-    };
-    REQUIRE(last(full) == last(parts));
+    auto c = test::compare_resume(x, "mappo_resume", 600);
+    REQUIRE(c.full_finished);
+    REQUIRE(c.stopped_early);
+    REQUIRE(c.resumed_finished);
+    REQUIRE(c.full_rows.size() >= 8);
+    REQUIRE(test::same_rows(c.full_rows, c.resumed_rows));
+    REQUIRE(c.full_parameters == c.resumed_parameters);
   }
 }

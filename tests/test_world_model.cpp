@@ -2,7 +2,6 @@
 // two-hot round trip, Gumbel-max latent sampling, imagination shapes, masking and
 // termination, and exact resume of a UTOPIA run.
 #include <cmath>
-#include <filesystem>
 
 #include <ATen/CPUGeneratorImpl.h>
 #include <torch/torch.h>
@@ -10,15 +9,10 @@
 
 #include "modules/rssm.h"
 #include "modules/two_hot.h"
-#include "run_test_util.h"
+#include "resume_check.h"
 #include "utopia/algos/model_based/imagination.h"
-#include "utopia/core/checkpoint_file.h"
-#include "utopia/core/metrics.h"
-#include "utopia/runner/checkpoint.h"
-#include "utopia/runner/trainer.h"
 
 using namespace utopia;
-namespace fs = std::filesystem;
 
 TEST_CASE("KL balancing and free bits on hand values", "[modules][rssm]") {
   modules::RssmOptions o;
@@ -173,34 +167,14 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
         {"guidance", {{"hidden", 16}}},
         {"behaviour", {{"starts", 32}, {"hidden", 16}}}};
     auto x = runner::parse_experiment(config, "utopia_resume");
-    std::string full = test::fresh_dir("utopia_full"), parts = test::fresh_dir("utopia_parts");
-    runner::TrainerOptions quiet;
-    quiet.quiet = true;
-    REQUIRE(runner::train(x, full, quiet).finished);
-    auto stop = quiet;
-    stop.stop_when = [](int64_t steps) { return steps >= 200; };
-    REQUIRE_FALSE(runner::train(x, parts, stop).finished);
-    auto resume = quiet;
-    resume.resume = true;
-    REQUIRE(runner::train(x, parts, resume).finished);
-    auto rows_a = read_metrics_jsonl((fs::path(full) / "metrics.jsonl").string());
-    auto rows_b = read_metrics_jsonl((fs::path(parts) / "metrics.jsonl").string());
-    REQUIRE(rows_a.size() == rows_b.size());
-    REQUIRE(rows_a.size() >= 3);
-    REQUIRE(rows_a.back().count("world_model/loss"));
-    for (size_t i = 0; i < rows_a.size(); ++i)
-      for (const auto& [key, value] : rows_a[i]) {
-        if (key == "wall_seconds" || key == "charts/SPS" || key.rfind("time/", 0) == 0) continue;
-        double other = rows_b[i].at(key);
-        INFO("row " << i << " " << key);
-        REQUIRE((value == other || (std::isnan(value) && std::isnan(other))));
-      }
-    auto last = [&](const std::string& dir) {
-      auto algorithm = x.make_algorithm(x.make_env()->spec(), 0);
-      runner::load_algorithm(list_checkpoints((fs::path(dir) / "checkpoints").string()).back().path,
-                             *algorithm);
-      return algorithm->parameter_snapshot();
-    };
-    REQUIRE(last(full) == last(parts));
+    auto c = test::compare_resume(x, "utopia_resume", 200);
+    REQUIRE(c.full_finished);
+    REQUIRE(c.stopped_early);
+    REQUIRE(c.resumed_finished);
+    REQUIRE(c.full_rows.size() >= 3);
+    REQUIRE(c.full_rows.back().count("world_model/loss"));
+    REQUIRE(test::same_rows(c.full_rows, c.resumed_rows));
+    REQUIRE(c.full_parameters.size() > 1000);
+    REQUIRE(c.full_parameters == c.resumed_parameters);
   }
 }

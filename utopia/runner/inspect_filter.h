@@ -25,7 +25,7 @@ struct InspectFilterOptions {
   int64_t episodes = 64;             // replay episodes whose observations are used
   std::vector<int64_t> purify_from;  // d* values to report (empty: the run's own)
   std::vector<double> scales;        // guidance scales to report (empty: the run's own)
-  std::string step;  // "first_order" | "exact" ("": the run's own)
+  std::string step;                  // "first_order" | "exact" ("": the run's own)
   uint64_t seed = 1;                 // sampling noise and the resampling permutation
 };
 

@@ -21,7 +21,7 @@ torch::Tensor actor_inputs_with_id(const torch::Tensor& observations) {
 ImaginedBatch imagine(WorldModel& wm, modules::PolicyNet& actor, const ImaginationStart& start,
                       const ImaginationOptions& o, at::Generator& gen) {
   torch::NoGradGuard no_grad;
-  const int64_t s = start.deter.size(0), n = wm->shape().n_agents, a = wm->shape().n_actions;
+  const int64_t s = start.deter.size(0), a = wm->shape().n_actions;
   auto deter = start.deter, stoch = start.stoch, prev = start.prev_action;
   auto alive = torch::ones({s});
   std::vector<torch::Tensor> feats, inputs, blocked, acts, logps, rewards, terms, alives;
@@ -64,7 +64,6 @@ ImaginedBatch imagine(WorldModel& wm, modules::PolicyNet& actor, const Imaginati
   out.reward = torch::stack(rewards, 1);
   out.terminated = torch::stack(terms, 1);
   out.alive = torch::stack(alives, 1);
-  (void)n;
   return out;
 }
 
