@@ -8,7 +8,7 @@ fail() { echo "FAILED: $*" >&2; exit 1; }
 
 "$utopia" run "$experiment" --out "$dir" --seed 3 --set train.env_steps=600 --set eval.interval=300 \
   --set checkpoint.interval=300 > "$dir.run.txt" 2>&1 || fail "run exited $?: $(cat "$dir.run.txt")"
-grep -q "results: quickstart" "$dir.run.txt" || fail "no results table"
+grep -q "results: mmdp_qmix" "$dir.run.txt" || fail "no results table"
 for f in config.json metrics.jsonl metrics.csv summary.json log.txt; do
   [ -s "$dir/$f" ] || fail "missing $f"
 done

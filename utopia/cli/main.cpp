@@ -92,11 +92,13 @@ runner::Experiment experiment_of_run(const std::string& run_dir) {
   return runner::parse_experiment(config, config.value("name", "run"));
 }
 
-int cmd_resume(const std::string& run_dir, std::optional<int64_t> env_steps, bool quiet) {
-  if (env_steps) {
+int cmd_resume(const std::string& run_dir, std::optional<int64_t> env_steps,
+               std::optional<int64_t> episodes, bool quiet) {
+  if (env_steps || episodes) {
     fs::path config_path = fs::path(run_dir) / "config.json";
     json config = runner::read_json_file(config_path.string());
-    config["train"]["env_steps"] = *env_steps;
+    if (env_steps) config["train"]["env_steps"] = *env_steps;
+    if (episodes) config["train"]["episodes"] = *episodes;
     runner::parse_experiment(config, "run");  // validate before writing
     runner::write_json_file(config_path.string(), config);
   }
@@ -282,6 +284,7 @@ int main(int argc, char** argv) {
   std::optional<uint64_t> seed;
   std::optional<std::string> out;
   std::optional<int64_t> env_steps;
+  std::optional<int64_t> resume_episodes;
   std::optional<int> episodes;
   bool quiet = false;
 
@@ -295,6 +298,8 @@ int main(int argc, char** argv) {
   CLI::App* resume = app.add_subcommand("resume", "continue a run from its latest checkpoint");
   resume->add_option("run_dir", run_dir, "run directory")->required();
   resume->add_option("--env-steps", env_steps, "raise the budget (train.env_steps) first");
+  resume->add_option("--episodes", resume_episodes,
+                     "set the episode budget (train.episodes, 0: none) first");
   resume->add_flag("--quiet", quiet, "no progress line or log on stderr");
 
   CLI::App* eval = app.add_subcommand("eval", "greedy evaluation of a saved policy");
@@ -360,7 +365,7 @@ int main(int argc, char** argv) {
   try {
     runner::install_stop_handlers();
     if (run->parsed()) return cmd_run(file, sets, seed, out, quiet);
-    if (resume->parsed()) return cmd_resume(run_dir, env_steps, quiet);
+    if (resume->parsed()) return cmd_resume(run_dir, env_steps, resume_episodes, quiet);
     if (eval->parsed()) return cmd_eval(run_dir, episodes, which);
     if (list->parsed()) return cmd_list();
     if (inspect->parsed()) return cmd_inspect_filter(run_dir, inspect_options, inspect_json);
