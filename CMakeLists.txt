@@ -56,7 +56,8 @@ add_library(utopia_modules STATIC
   modules/guidance_model.cpp
   modules/rssm.cpp
   modules/two_hot.cpp
-  modules/guided_sampling.cpp)
+  modules/guided_sampling.cpp
+  modules/agent_head.cpp)
 target_link_libraries(utopia_modules PUBLIC utopia_core ${TORCH_LIBRARIES})
 utopia_warnings(utopia_modules)
 if(UTOPIA_USE_PCH)

@@ -7,6 +7,7 @@
 #include <torch/torch.h>
 #include <catch2/catch.hpp>
 
+#include "modules/agent_head.h"
 #include "modules/rssm.h"
 #include "modules/two_hot.h"
 #include "resume_check.h"
@@ -123,7 +124,7 @@ TEST_CASE("imagination: shapes, predicted action masks and termination", "[algos
   algos::ImaginationStart start{torch::randn({6, 16}), torch::zeros({6, 16}),
                                 torch::zeros({6, 2, 3})};
   // Action 1 predicted unavailable everywhere, the others available.
-  set_output_bias(*wm->named_children()["avail"], "out.bias", {50.0f, -50.0f, 50.0f});
+  set_output_bias(*wm->named_children()["avail"], "rest.out.bias", {50.0f, -50.0f, 50.0f});
   SECTION("continuing") {
     set_output_bias(*wm->named_children()["cont"], "out.bias", {50.0f});
     auto b = algos::imagine(wm, actor, start, {4, 0.5}, gen);
@@ -177,4 +178,21 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
     REQUIRE(c.full_parameters.size() > 1000);
     REQUIRE(c.full_parameters == c.resumed_parameters);
   }
+}
+
+TEST_CASE("AgentHead equals a first layer on [features, agent input] per agent",
+          "[modules][world_model]") {
+  torch::manual_seed(4);
+  modules::AgentHead head(modules::AgentHeadOptions{6, 3, 2, 8, 2});
+  auto features = torch::randn({5, 6}), agent = torch::randn({5, 4, 3});
+  auto out = head->forward(features, agent);
+  REQUIRE(out.sizes() == torch::IntArrayRef({5, 4, 2}));
+  auto p = head->named_parameters();
+  auto w = torch::cat({p["from_features.weight"], p["from_agent.weight"]}, 1);  // [8, 9]
+  auto joint = torch::cat({features.unsqueeze(1).expand({5, 4, 6}), agent}, 2);
+  auto first = torch::nn::functional::linear(joint, w, p["from_features.bias"]);
+  auto h = torch::silu(torch::layer_norm(first, {8}, p["norm.weight"], p["norm.bias"]));
+  auto rest = head->named_children()["rest"];
+  auto expected = rest->as<modules::Mlp>()->forward(h);
+  REQUIRE(torch::allclose(out, expected, 1e-5, 1e-6));
 }

@@ -36,14 +36,14 @@ WorldModelImpl::WorldModelImpl(const WorldModelConfig& c, WorldModelShape s)
   rssm = register_module("rssm", modules::Rssm(r));
   const int64_t f = rssm->feature_dim();
   decoder_ =
-      register_module("decoder", modules::Mlp(modules::MlpOptions{f + n, o, h, 2, true, false}));
+      register_module("decoder", modules::AgentHead(modules::AgentHeadOptions{f, n, o, h, 2}));
   const bool two_hot = c.reward_head == "two_hot";
   reward_ =
       register_module("reward", modules::Mlp(modules::MlpOptions{
                                     f + n * a, two_hot ? two_hot_.bins() : 1, h, 2, true, true}));
   cont_ = register_module("cont", modules::Mlp(modules::MlpOptions{f, 1, h, 2, true, false}));
   avail_ =
-      register_module("avail", modules::Mlp(modules::MlpOptions{f + n + a, a, h, 2, true, false}));
+      register_module("avail", modules::AgentHead(modules::AgentHeadOptions{f, n + a, a, h, 2}));
 }
 
 torch::Tensor WorldModelImpl::embed(const torch::Tensor& s_hat) {
@@ -56,20 +56,16 @@ torch::Tensor WorldModelImpl::features(const torch::Tensor& deter,
   return torch::cat({deter, stoch}, -1);
 }
 
-torch::Tensor WorldModelImpl::with_agent_id(const torch::Tensor& features) const {
+torch::Tensor WorldModelImpl::agent_ids(const torch::Tensor& features) const {
   const int64_t n = shape_.n_agents;
-  std::vector<int64_t> size = features.unsqueeze(-2).sizes().vec();
-  size[size.size() - 2] = n;  // [..., N, F]
-  auto f = features.unsqueeze(-2).expand(size);
-  std::vector<int64_t> id_view(size.size(), 1), id_size = size;
-  id_view[size.size() - 2] = n;
-  id_view.back() = n;
-  id_size.back() = n;
-  return torch::cat({f, torch::eye(n).view(id_view).expand(id_size)}, -1);
+  std::vector<int64_t> view(static_cast<size_t>(features.dim() + 1), 1), size = view;
+  for (int64_t d = 0; d + 1 < features.dim(); ++d) size[static_cast<size_t>(d)] = features.size(d);
+  view[view.size() - 2] = view.back() = size[size.size() - 2] = size.back() = n;
+  return torch::eye(n).view(view).expand(size);
 }
 
 torch::Tensor WorldModelImpl::decode(const torch::Tensor& features) {
-  return decoder_->forward(with_agent_id(features));
+  return decoder_->forward(features, agent_ids(features));
 }
 
 torch::Tensor WorldModelImpl::reward_raw(const torch::Tensor& features,
@@ -89,7 +85,7 @@ torch::Tensor WorldModelImpl::cont_logit(const torch::Tensor& features) {
 
 torch::Tensor WorldModelImpl::avail_logits(const torch::Tensor& features,
                                            const torch::Tensor& prev_action) {
-  return avail_->forward(torch::cat({with_agent_id(features), prev_action}, -1));
+  return avail_->forward(features, torch::cat({agent_ids(features), prev_action}, -1));
 }
 
 namespace {

@@ -11,6 +11,7 @@
 #include <ATen/core/Generator.h>
 #include <torch/nn/module.h>
 
+#include "modules/agent_head.h"
 #include "modules/mlp.h"
 #include "modules/rssm.h"
 #include "modules/two_hot.h"
@@ -65,14 +66,14 @@ class WorldModelImpl : public torch::nn::Module {
   const WorldModelShape& shape() const { return shape_; }
 
  private:
-  torch::Tensor with_agent_id(const torch::Tensor& features) const;  // [..., F] -> [..., N, F+N]
+  torch::Tensor agent_ids(const torch::Tensor& features) const;  // [..., F] -> [..., N, N]
   torch::Tensor reward_raw(const torch::Tensor& features, const torch::Tensor& joint_action);
 
   WorldModelConfig config_;
   WorldModelShape shape_;
   modules::TwoHot two_hot_;
-  modules::Mlp encoder_{nullptr}, decoder_{nullptr}, reward_{nullptr}, cont_{nullptr},
-      avail_{nullptr};
+  modules::Mlp encoder_{nullptr}, reward_{nullptr}, cont_{nullptr};
+  modules::AgentHead decoder_{nullptr}, avail_{nullptr};
 };
 TORCH_MODULE(WorldModel);
 
