@@ -153,8 +153,9 @@ TEST_CASE("imagination: shapes, predicted action masks and termination", "[algos
 
 TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted run",
           "[runner][resume][utopia]") {
-  for (const char* purifier : {"guided_diffusion", "shared_encoder"}) {
+  for (const char* purifier : {"guided_diffusion", "guided_diffusion+h", "shared_encoder"}) {
     INFO("purifier " << purifier);
+    const bool with_h = std::string(purifier) == "guided_diffusion+h";
     auto config = test::small_qmix_config(400, 2);
     config["algo"] = {
         {"name", "utopia"},

@@ -84,7 +84,8 @@ ModelBased::ModelBased(const envs::EnvSpec& spec, ModelBasedOptions options, uin
       actor_->parameters(), torch::optim::AdamOptions(b.lr).eps(1e-5));
   critic_optimizer_ = std::make_unique<torch::optim::Adam>(
       critic_->parameters(), torch::optim::AdamOptions(b.critic_lr).eps(1e-5));
-  context_cache_ = torch::zeros({0, limit_ + 1, wc.deter});
+  context_cache_ =
+      torch::zeros({0, limit_ + 1, options_.diffusion.condition_on_global ? wc.deter : 0});
   returns_cache_ = torch::zeros({0, limit_});
 }
 
@@ -103,8 +104,8 @@ void ModelBased::begin_episodes(int num_envs) {
   deter_ = torch::zeros({num_envs, options_.world_model.deter});
   stoch_ = torch::zeros({num_envs, world_model_->rssm->stoch_dim()});
   last_actions_.assign(static_cast<size_t>(num_envs * n_agents_), -1);
-  act_context_.assign(static_cast<size_t>(num_envs * (limit_ + 1) * options_.world_model.deter),
-                      0.0f);
+  const int64_t deter = options_.diffusion.condition_on_global ? options_.world_model.deter : 0;
+  act_context_.assign(static_cast<size_t>(num_envs * (limit_ + 1) * deter), 0.0f);
 }
 
 void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64_t env_steps,
@@ -119,7 +120,7 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
   auto prev_one_hot = blob(prev.data(), {e, n, n_actions_}, torch::kFloat32);
   auto x0 = purifier_->normalizer()->normalize(blob(obs, {e, n, obs_dim_}, torch::kFloat32));
   auto h = world_model_->rssm->deter_step(deter_, stoch_, prev_one_hot.flatten(1)).contiguous();
-  if (act_step_ <= limit_) {
+  if (options_.diffusion.condition_on_global && act_step_ <= limit_) {
     const float* hp = h.data_ptr<float>();
     for (int64_t i = 0; i < e; ++i)
       std::copy(hp + i * deter, hp + (i + 1) * deter,
@@ -149,7 +150,10 @@ void ModelBased::observe(const data::EpisodeBatch& batch) {
   if (batch.n_episodes != act_envs_)
     throw std::logic_error("ModelBased::observe: the batch does not match the envs acted in");
   replay_.insert(batch);
-  const int64_t deter = options_.world_model.deter, capacity = replay_.capacity();
+  // The context cache exists only when the purifier is conditioned on the model state
+  // (3m: 5,000 episodes x 61 steps x 128 floats = 156 MB otherwise spent for nothing).
+  const bool cached = options_.diffusion.condition_on_global;
+  const int64_t deter = cached ? options_.world_model.deter : 0, capacity = replay_.capacity();
   const int64_t rows_needed = std::min(capacity, inserted_ + batch.n_episodes);
   if (context_cache_.size(0) < rows_needed) {
     const int64_t grown = std::min(capacity, std::max(rows_needed, 2 * context_cache_.size(0)));
@@ -162,9 +166,9 @@ void ModelBased::observe(const data::EpisodeBatch& batch) {
   const double gamma = options_.return_gamma;
   for (int64_t i = 0; i < batch.n_episodes; ++i) {
     const int64_t slot = inserted_ % capacity, length = batch.length[static_cast<size_t>(i)];
-    auto src =
-        blob(act_context_.data() + i * (limit_ + 1) * deter, {limit_ + 1, deter}, torch::kFloat32);
-    context_cache_[slot].copy_(src);
+    if (cached)
+      context_cache_[slot].copy_(blob(act_context_.data() + i * (limit_ + 1) * deter,
+                                      {limit_ + 1, deter}, torch::kFloat32));
     // Discounted returns of the episode (the guidance V target); a time-limit cut is
     // the end of the data, not bootstrapped.
     std::vector<float> g(static_cast<size_t>(limit_), 0.0f);
@@ -313,13 +317,15 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
   m["time/world_model_ms"] = ms_since(t0);
   {
     torch::NoGradGuard no_grad;
-    // Refresh the context cache where the pass saw an observation.
-    const int64_t l = pass.sequence.deter.size(1);
-    auto index = torch::tensor(s.slots, torch::kInt64);
-    auto cached = context_cache_.index_select(0, index);
-    auto valid = pass.valid.unsqueeze(2);
-    cached.slice(1, 0, l).copy_(valid * pass.sequence.deter + (1 - valid) * cached.slice(1, 0, l));
-    context_cache_.index_copy_(0, index, cached);
+    if (options_.diffusion.condition_on_global) {  // refresh where the pass saw an observation
+      const int64_t l = pass.sequence.deter.size(1);
+      auto index = torch::tensor(s.slots, torch::kInt64);
+      auto cached = context_cache_.index_select(0, index);
+      auto valid = pass.valid.unsqueeze(2);
+      cached.slice(1, 0, l).copy_(valid * pass.sequence.deter +
+                                  (1 - valid) * cached.slice(1, 0, l));
+      context_cache_.index_copy_(0, index, cached);
+    }
     // Imagination starts: non-terminal posterior states, drawn with replacement.
     auto candidates = (pass.valid * pass.cont_target).flatten().nonzero().squeeze(1);
     auto pick = candidates.index_select(
