@@ -159,13 +159,13 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
     auto config = test::small_qmix_config(400, 2);
     config["algo"] = {
         {"name", "utopia"},
-        {"purifier", purifier},
+        {"purifier", with_h ? "guided_diffusion" : purifier},
         {"prefill_steps", 60},
         {"model_updates_per_step", 0.05},
         {"behaviour_updates_per_step", 0.05},
         {"world_model",
          {{"deter", 16}, {"hidden", 16}, {"groups", 4}, {"classes", 4}, {"embed", 16}}},
-        {"diffusion", {{"width", 16}}},
+        {"diffusion", {{"width", 16}, {"condition_on_global", with_h}}},
         {"guidance", {{"hidden", 16}}},
         {"behaviour", {{"starts", 32}, {"hidden", 16}}}};
     auto x = runner::parse_experiment(config, "utopia_resume");
