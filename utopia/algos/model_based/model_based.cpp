@@ -246,6 +246,14 @@ WorldModelBatch ModelBased::world_model_batch(const Sample& s, const torch::Tens
   return w;
 }
 
+torch::Tensor ModelBased::at_most_batch_rows(const torch::Tensor& rows) {
+  // diffusion.batch_rows observation rows = batch_rows / N steps of all agents.
+  const int64_t limit = std::max<int64_t>(1, options_.diffusion.batch_rows / n_agents_);
+  if (rows.size(0) <= limit) return rows;
+  return rows.index_select(
+      0, torch::randperm(rows.size(0), generator_, torch::kInt64).slice(0, 0, limit));
+}
+
 modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
   const int64_t steps = s.data.actions.size(1);
   modules::GuidanceBatch g;
@@ -259,12 +267,7 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
   g.value_target =
       (returns_cache_.index_select(0, index).slice(1, 0, steps) / return_scale).flatten();
   g.mask = s.data.filled.flatten();
-  // At most batch_rows transitions (and as many observation rows) per step.
-  const int64_t limit = std::max<int64_t>(1, options_.diffusion.batch_rows / n_agents_);
-  auto rows = g.mask.nonzero().squeeze(1);
-  if (rows.size(0) > limit)
-    rows = rows.index_select(
-        0, torch::randperm(rows.size(0), generator_, torch::kInt64).slice(0, 0, limit));
+  auto rows = at_most_batch_rows(g.mask.nonzero().squeeze(1));
   for (auto* t : {&g.obs, &g.next_obs, &g.joint_action, &g.reward, &g.value_target, &g.mask})
     *t = t->index_select(0, rows);
   return g;
@@ -290,12 +293,7 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
   Sample s = sample_batch(sample_slots(options_.world_model.batch_size));
   auto t0 = Clock::now();
   {
-    // Observation rows for the denoiser: the valid ones, at most batch_rows / N of them.
-    auto rows = s.valid.flatten().nonzero().squeeze(1);
-    const int64_t limit = std::max<int64_t>(1, options_.diffusion.batch_rows / n_agents_);
-    if (rows.size(0) > limit)
-      rows = rows.index_select(
-          0, torch::randperm(rows.size(0), generator_, torch::kInt64).slice(0, 0, limit));
+    auto rows = at_most_batch_rows(s.valid.flatten().nonzero().squeeze(1));
     auto x0 = s.x0.flatten(0, 1).index_select(0, rows);
     auto ctx = s.context.flatten(0, 1).index_select(0, rows);
     for (const auto& [k, v] : purifier_->train_step(x0, ctx, guidance_batch(s), generator_))

@@ -68,6 +68,8 @@ class ModelBased final : public Algorithm {
   torch::Tensor purify_valid(const Sample& s);  // [B, T+1, N, O]
   WorldModelBatch world_model_batch(const Sample& s, const torch::Tensor& s_hat) const;
   modules::GuidanceBatch guidance_batch(const Sample& s);
+  // A random subset of `rows` (indices of steps) of at most diffusion.batch_rows / N.
+  torch::Tensor at_most_batch_rows(const torch::Tensor& rows);
   MetricRow model_update(ImaginationStart& starts);
   MetricRow behaviour_update(const ImaginationStart& starts);
   void update_horizon(const std::vector<int64_t>& new_slots);
