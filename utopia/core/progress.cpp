@@ -25,7 +25,8 @@ ProgressLine::ProgressLine(ProgressOptions options) : options_(std::move(options
   last_print_ = std::chrono::steady_clock::now();
 }
 
-void ProgressLine::update(int64_t steps, double sps, const std::string& last_eval) {
+void ProgressLine::update(int64_t steps, int64_t episodes, double sps,
+                          const std::string& last_eval) {
   if (options_.silent) return;
   auto now = std::chrono::steady_clock::now();
   double since = std::chrono::duration<double>(now - last_print_).count();
@@ -34,11 +35,21 @@ void ProgressLine::update(int64_t steps, double sps, const std::string& last_eva
   last_print_ = now;
   printed_once_ = true;
   double eta = sps > 0 ? static_cast<double>(options_.total_steps - steps) / sps : NAN;
+  double done =
+      static_cast<double>(steps) / static_cast<double>(std::max<int64_t>(1, options_.total_steps));
+  std::string budget = fmt::format("{}/{} steps", steps, options_.total_steps);
+  if (options_.total_episodes > 0) {
+    const double episode_done =
+        static_cast<double>(episodes) / static_cast<double>(options_.total_episodes);
+    budget += fmt::format(", {}/{} episodes", episodes, options_.total_episodes);
+    if (episode_done > done && episodes > 0 && sps > 0) {  // the episode budget ends first
+      const double elapsed = static_cast<double>(steps) / sps;
+      eta = elapsed * (1.0 - episode_done) / episode_done;
+      done = episode_done;
+    }
+  }
   std::string line =
-      fmt::format("[{}] {}/{} steps ({:.0f}%)  {:.0f} SPS  ETA {}{}", options_.label, steps,
-                  options_.total_steps,
-                  100.0 * static_cast<double>(steps) /
-                      static_cast<double>(std::max<int64_t>(1, options_.total_steps)),
+      fmt::format("[{}] {} ({:.0f}%)  {:.0f} SPS  ETA {}{}", options_.label, budget, 100.0 * done,
                   sps, format_duration(eta), last_eval.empty() ? "" : "  eval: " + last_eval);
   if (interactive_) {
     std::fprintf(stderr, "\r\033[K%s", line.c_str());

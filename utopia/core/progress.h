@@ -12,6 +12,7 @@ namespace utopia {
 struct ProgressOptions {
   std::string label;           // shown first on the line
   int64_t total_steps = 0;     // the budget
+  int64_t total_episodes = 0;  // an episode budget as well (0: none); whichever ends first
   double plain_period_s = 10;  // period of plain lines when not interactive
   bool force_plain = false;    // never redraw (tests, --quiet pipes)
   bool silent = false;         // print nothing
@@ -21,7 +22,7 @@ class ProgressLine {
  public:
   explicit ProgressLine(ProgressOptions options);
   // `sps` covers this process only; the ETA follows from it.
-  void update(int64_t steps, double sps, const std::string& last_eval);
+  void update(int64_t steps, int64_t episodes, double sps, const std::string& last_eval);
   void finish();
   // Clears a redrawn line before other output goes to stderr.
   void clear();

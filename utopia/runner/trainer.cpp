@@ -142,6 +142,7 @@ TrainResult train(const Experiment& x, const std::string& run_dir, const Trainer
   ProgressOptions progress_options;
   progress_options.label = x.name;
   progress_options.total_steps = x.train.env_steps;
+  progress_options.total_episodes = x.train.episodes;
   progress_options.force_plain = x.log.progress == "plain";
   progress_options.silent = options.quiet || x.log.progress == "off";
   ProgressLine progress(progress_options);
@@ -247,7 +248,7 @@ TrainResult train(const Experiment& x, const std::string& run_dir, const Trainer
       ++st.updates;
     }
     after_batch(budget_spent());
-    progress.update(st.env_steps, sps_here(), describe_eval(st.last_eval));
+    progress.update(st.env_steps, st.episodes, sps_here(), describe_eval(st.last_eval));
   }
   // A budget of 0 env steps: evaluation only (scripted policies, untrained baselines).
   if (!stopped && st.last_eval.is_null()) after_batch(true);
