@@ -175,24 +175,8 @@ MetricRow Mappo::update(const data::EpisodeBatch& b) {
       in.value_mask = in.policy_mask;
       PpoLosses losses = ppo_losses(in, loss_options);
 
-      actor_optimizer_->zero_grad();
-      (losses.policy - options_.entropy_coef * losses.entropy).backward();
-      double actor_norm =
-          torch::nn::utils::clip_grad_norm_(actor_->parameters(), options_.grad_clip);
-      actor_optimizer_->step();
-      critic_optimizer_->zero_grad();
-      (options_.value_coef * losses.value).backward();
-      double critic_norm =
-          torch::nn::utils::clip_grad_norm_(critic_->parameters(), options_.grad_clip);
-      critic_optimizer_->step();
-
-      sums["losses/policy_loss"] += losses.policy.item<double>();
-      sums["losses/value_loss"] += losses.value.item<double>();
-      sums["losses/entropy"] += losses.entropy.item<double>();
-      sums["losses/approx_kl"] += losses.approx_kl;
-      sums["losses/clipfrac"] += losses.clipfrac;
-      sums["losses/actor_grad_norm"] += actor_norm;
-      sums["losses/critic_grad_norm"] += critic_norm;
+      ppo_step(losses, *actor_, *actor_optimizer_, *critic_, *critic_optimizer_,
+               {options_.entropy_coef, options_.value_coef, options_.grad_clip}, sums);
       ++count;
     }
   }

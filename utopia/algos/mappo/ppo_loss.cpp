@@ -37,4 +37,24 @@ PpoLosses ppo_losses(const PpoLossInput& in, const PpoLossOptions& o) {
   return out;
 }
 
+void ppo_step(const PpoLosses& losses, torch::nn::Module& actor, torch::optim::Optimizer& actor_opt,
+              torch::nn::Module& critic, torch::optim::Optimizer& critic_opt,
+              const PpoStepOptions& o, MetricRow& sums) {
+  actor_opt.zero_grad();
+  (losses.policy - o.entropy_coef * losses.entropy).backward();
+  const double actor_norm = torch::nn::utils::clip_grad_norm_(actor.parameters(), o.grad_clip);
+  actor_opt.step();
+  critic_opt.zero_grad();
+  (o.value_coef * losses.value).backward();
+  const double critic_norm = torch::nn::utils::clip_grad_norm_(critic.parameters(), o.grad_clip);
+  critic_opt.step();
+  sums["losses/policy_loss"] += losses.policy.item<double>();
+  sums["losses/value_loss"] += losses.value.item<double>();
+  sums["losses/entropy"] += losses.entropy.item<double>();
+  sums["losses/approx_kl"] += losses.approx_kl;
+  sums["losses/clipfrac"] += losses.clipfrac;
+  sums["losses/actor_grad_norm"] += actor_norm;
+  sums["losses/critic_grad_norm"] += critic_norm;
+}
+
 }  // namespace utopia::algos

@@ -6,6 +6,15 @@
 
 #include <torch/types.h>
 
+#include "utopia/core/metrics.h"
+
+namespace torch::nn {
+class Module;
+}
+namespace torch::optim {
+class Optimizer;
+}
+
 namespace utopia::algos {
 
 struct PpoLossInput {
@@ -28,5 +37,19 @@ struct PpoLosses {
 torch::Tensor huber(const torch::Tensor& error, double delta);
 
 PpoLosses ppo_losses(const PpoLossInput& in, const PpoLossOptions& options);
+
+struct PpoStepOptions {
+  double entropy_coef = 0.01;
+  double value_coef = 1.0;
+  double grad_clip = 10.0;  // L2 norm, per network
+};
+
+// One gradient step each for the actor (policy - entropy_coef * entropy) and the critic
+// (value_coef * value), norms clipped; adds the step's losses and gradient norms to `sums`
+// (losses/policy_loss, value_loss, entropy, approx_kl, clipfrac, actor_grad_norm,
+// critic_grad_norm).
+void ppo_step(const PpoLosses& losses, torch::nn::Module& actor, torch::optim::Optimizer& actor_opt,
+              torch::nn::Module& critic, torch::optim::Optimizer& critic_opt,
+              const PpoStepOptions& options, MetricRow& sums);
 
 }  // namespace utopia::algos

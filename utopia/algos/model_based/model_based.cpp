@@ -394,19 +394,8 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
       in.returns = returns.index_select(0, idx);
       in.value_mask = ib.alive.index_select(0, idx);
       PpoLosses losses = ppo_losses(in, loss_options);
-      actor_optimizer_->zero_grad();
-      (losses.policy - b.entropy_coef * losses.entropy).backward();
-      torch::nn::utils::clip_grad_norm_(actor_->parameters(), b.grad_clip);
-      actor_optimizer_->step();
-      critic_optimizer_->zero_grad();
-      losses.value.backward();
-      torch::nn::utils::clip_grad_norm_(critic_->parameters(), b.grad_clip);
-      critic_optimizer_->step();
-      sums["losses/policy_loss"] += losses.policy.item<double>();
-      sums["losses/value_loss"] += losses.value.item<double>();
-      sums["losses/entropy"] += losses.entropy.item<double>();
-      sums["losses/approx_kl"] += losses.approx_kl;
-      sums["losses/clipfrac"] += losses.clipfrac;
+      ppo_step(losses, *actor_, *actor_optimizer_, *critic_, *critic_optimizer_,
+               {b.entropy_coef, 1.0, b.grad_clip}, sums);
       ++count;
     }
   }
@@ -472,6 +461,8 @@ std::vector<std::string> ModelBased::metric_names() const {
                                     "losses/entropy",
                                     "losses/approx_kl",
                                     "losses/clipfrac",
+                                    "losses/actor_grad_norm",
+                                    "losses/critic_grad_norm",
                                     "time/act_ms",
                                     "time/diffusion_guidance_ms",
                                     "time/purify_ms",
