@@ -41,8 +41,13 @@ add_library(utopia_envs STATIC
   envs/wrappers/wrapper.cpp
   envs/wrappers/distractors.cpp
   envs/wrappers/controlled_distractors.cpp
-  envs/wrappers/obs_noise.cpp)
+  envs/wrappers/obs_noise.cpp
+  envs/external/child_process.cpp
+  envs/external/protocol.cpp
+  envs/external/external_env.cpp)
 target_link_libraries(utopia_envs PUBLIC utopia_core Eigen3::Eigen)
+# Lets experiment files start `python3 -m utopia_env ...` without installing the package.
+target_compile_definitions(utopia_envs PRIVATE UTOPIA_PYTHON_DIR="${CMAKE_SOURCE_DIR}/python")
 utopia_warnings(utopia_envs)
 
 add_library(utopia_modules STATIC

@@ -49,6 +49,18 @@ class Env {
   virtual void write_avail_actions(uint8_t* out) const = 0;  // n_agents x n_actions, 0/1
   // Steps taken in the current episode.
   virtual int episode_step() const = 0;
+
+  // Split-phase reset and step, for envs that run in another process: begin_*() sends
+  // the request and returns, finish_*() waits for the reply. VectorEnv begins every
+  // copy's request before it finishes any, so child processes work concurrently. An
+  // in-process env need not override them: the defaults do the work in begin_*().
+  virtual void begin_reset(uint64_t seed) { reset(seed); }
+  virtual void finish_reset() {}
+  virtual void begin_step(const int64_t* actions) { begun_step_ = step(actions); }
+  virtual StepResult finish_step() { return begun_step_; }
+
+ private:
+  StepResult begun_step_;
 };
 
 // Builds one fresh copy of a configured env.

@@ -3,6 +3,7 @@
 #include <functional>
 #include <stdexcept>
 
+#include "envs/external/external_env.h"
 #include "envs/mmdp/mmdp.h"
 #include "envs/smacsim/smacsim.h"
 #include "envs/tiger_trap/tiger_trap.h"
@@ -47,6 +48,14 @@ const std::vector<EnvRegistration>& env_registry() {
        [](ConfigReader& c) -> EnvMaker {
          smacsim::SmacsimOptions o = smacsim::parse_smacsim_options(c);
          return [o] { return std::make_unique<smacsim::Smacsim>(o); };
+       }},
+      {{"external",
+        "an env in a child process over docs/external_protocol.md (key env.command; the "
+        "Python servers in python/utopia_env: SMAC, SMAClite, PettingZoo, mmdp)",
+        {}},
+       [](ConfigReader& c) -> EnvMaker {
+         ExternalEnvOptions o = parse_external_options(c);
+         return [o] { return std::make_unique<ExternalEnv>(o); };
        }},
   };
   return registry;

@@ -33,19 +33,24 @@ void VectorEnv::read_buffers(int i) {
   e.write_avail_actions(avail_.data() + static_cast<size_t>(i * s.n_agents * s.n_actions));
 }
 
-void VectorEnv::reset_one(int i) {
+void VectorEnv::begin_reset_one(int i) {
   auto idx = static_cast<size_t>(i);
   int64_t episode = episode_counters_[idx]++;
-  envs_[idx]->reset(
+  envs_[idx]->begin_reset(
       derive_seed(options_.seed, static_cast<uint64_t>(i), static_cast<uint64_t>(episode)));
   current_[idx] = EpisodeStats{i, episode, 0.0, 0, false, false};
-  running_[idx] = 1;
+}
+
+void VectorEnv::finish_reset_one(int i) {
+  envs_[static_cast<size_t>(i)]->finish_reset();
+  running_[static_cast<size_t>(i)] = 1;
   read_buffers(i);
 }
 
 void VectorEnv::reset_all() {
+  for (int i = 0; i < size(); ++i) begin_reset_one(i);
   for (int i = 0; i < size(); ++i) {
-    reset_one(i);
+    finish_reset_one(i);
     rewards_[static_cast<size_t>(i)] = 0.0f;
     terminated_[static_cast<size_t>(i)] = 0;
     truncated_[static_cast<size_t>(i)] = 0;
@@ -59,13 +64,18 @@ void VectorEnv::step(const std::vector<int64_t>& actions) {
     throw InvalidActionError(
         fmt::format("{} actions were given for {} envs of {} agents each; expected {}.",
                     actions.size(), size(), n_agents, expected));
+  // Every running copy's step is begun before any is finished (see Env::begin_step).
+  for (int i = 0; i < size(); ++i)
+    if (running_[static_cast<size_t>(i)])
+      envs_[static_cast<size_t>(i)]->begin_step(actions.data() + i * n_agents);
+  to_reset_.clear();
   for (int i = 0; i < size(); ++i) {
     auto idx = static_cast<size_t>(i);
     if (!running_[idx]) {
       rewards_[idx] = 0.0f;
       continue;
     }
-    StepResult r = envs_[idx]->step(actions.data() + i * n_agents);
+    StepResult r = envs_[idx]->finish_step();
     EpisodeStats& stats = current_[idx];
     stats.episode_return += r.reward;
     stats.length += 1;
@@ -77,13 +87,15 @@ void VectorEnv::step(const std::vector<int64_t>& actions) {
       stats.truncated = r.truncated;
       finished_.push_back(stats);
       if (options_.auto_reset) {
-        reset_one(i);
+        to_reset_.push_back(i);
         continue;
       }
       running_[idx] = 0;
     }
     read_buffers(i);
   }
+  for (int i : to_reset_) begin_reset_one(i);
+  for (int i : to_reset_) finish_reset_one(i);
 }
 
 bool VectorEnv::any_running() const {

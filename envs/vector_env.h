@@ -67,7 +67,8 @@ class VectorEnv {
   Env& env(int i) { return *envs_[static_cast<size_t>(i)]; }
 
  private:
-  void reset_one(int i);
+  void begin_reset_one(int i);
+  void finish_reset_one(int i);
   void read_buffers(int i);
 
   VectorEnvOptions options_;
@@ -76,6 +77,7 @@ class VectorEnv {
   std::vector<uint8_t> avail_, terminated_, truncated_, running_;
   std::vector<int64_t> episode_counters_;
   std::vector<EpisodeStats> current_, finished_;
+  std::vector<int> to_reset_;  // copies whose episode ended in this step
 };
 
 }  // namespace utopia::envs

@@ -9,8 +9,10 @@ target_link_libraries(test_core PRIVATE utopia_core utopia_catch_main)
 utopia_warnings(test_core)
 catch_discover_tests(test_core)
 
-add_executable(test_envs test_env_conformance.cpp test_mmdp.cpp test_tiger_trap.cpp test_wrappers.cpp test_smacsim.cpp)
+add_executable(test_envs test_env_conformance.cpp test_mmdp.cpp test_tiger_trap.cpp test_wrappers.cpp test_smacsim.cpp
+                         test_external_env.cpp)
 target_link_libraries(test_envs PRIVATE utopia_envs utopia_catch_main)
+target_compile_definitions(test_envs PRIVATE UTOPIA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 utopia_warnings(test_envs)
 catch_discover_tests(test_envs)
 

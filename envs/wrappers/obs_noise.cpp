@@ -13,17 +13,12 @@ void ObsNoise::draw() {
   for (float& e : noise_) e = normal(rng_);
 }
 
-void ObsNoise::reset(uint64_t seed) {
-  inner_->reset(seed);
+void ObsNoise::on_reset(uint64_t seed) {
   rng_.seed(derive_seed(seed, salt_));
   draw();
 }
 
-StepResult ObsNoise::step(const int64_t* actions) {
-  StepResult r = inner_->step(actions);
-  draw();
-  return r;
-}
+void ObsNoise::on_step(const int64_t* /*actions*/) { draw(); }
 
 void ObsNoise::write_obs(float* out) const {
   inner_->write_obs(out);

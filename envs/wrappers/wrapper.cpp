@@ -25,17 +25,12 @@ AddedFeaturesWrapper::AddedFeaturesWrapper(std::unique_ptr<Env> inner, int k,
   spec_.state_dim += n * k_;
 }
 
-void AddedFeaturesWrapper::reset(uint64_t seed) {
-  inner_->reset(seed);
+void AddedFeaturesWrapper::on_reset(uint64_t seed) {
   rng_.seed(derive_seed(seed, salt_));
   reset_features(rng_);
 }
 
-StepResult AddedFeaturesWrapper::step(const int64_t* actions) {
-  StepResult r = inner_->step(actions);
-  step_features(actions, rng_);
-  return r;
-}
+void AddedFeaturesWrapper::on_step(const int64_t* actions) { step_features(actions, rng_); }
 
 void AddedFeaturesWrapper::write_obs(float* out) const {
   inner_->write_obs(inner_obs_.data());

@@ -15,12 +15,36 @@
 
 namespace utopia::envs {
 
-// Forwards everything to the wrapped env.
+// Forwards everything to the wrapped env (split phases included, so a wrapped external
+// env still steps concurrently); subclasses add their work in on_reset() and on_step().
 class Wrapper : public Env {
  public:
   const EnvSpec& spec() const override { return spec_; }
-  void reset(uint64_t seed) override { inner_->reset(seed); }
-  StepResult step(const int64_t* actions) override { return inner_->step(actions); }
+  void reset(uint64_t seed) final {
+    begin_reset(seed);
+    finish_reset();
+  }
+  StepResult step(const int64_t* actions) final {
+    begin_step(actions);
+    return finish_step();
+  }
+  void begin_reset(uint64_t seed) final {
+    reset_seed_ = seed;
+    inner_->begin_reset(seed);
+  }
+  void finish_reset() final {
+    inner_->finish_reset();
+    on_reset(reset_seed_);
+  }
+  void begin_step(const int64_t* actions) final {
+    step_actions_.assign(actions, actions + spec_.n_agents);
+    inner_->begin_step(actions);
+  }
+  StepResult finish_step() final {
+    StepResult r = inner_->finish_step();
+    on_step(step_actions_.data());
+    return r;
+  }
   void write_obs(float* out) const override { inner_->write_obs(out); }
   void write_state(float* out) const override { inner_->write_state(out); }
   void write_avail_actions(uint8_t* out) const override { inner_->write_avail_actions(out); }
@@ -28,15 +52,21 @@ class Wrapper : public Env {
 
  protected:
   explicit Wrapper(std::unique_ptr<Env> inner) : inner_(std::move(inner)), spec_(inner_->spec()) {}
+  // After the wrapped env has reset / stepped.
+  virtual void on_reset(uint64_t seed) = 0;
+  virtual void on_step(const int64_t* actions) = 0;
+
   std::unique_ptr<Env> inner_;
   EnvSpec spec_;
+
+ private:
+  uint64_t reset_seed_ = 0;
+  std::vector<int64_t> step_actions_;
 };
 
 // Appends `k` features per agent; subclasses say how they evolve.
 class AddedFeaturesWrapper : public Wrapper {
  public:
-  void reset(uint64_t seed) final;
-  StepResult step(const int64_t* actions) final;
   void write_obs(float* out) const final;
   void write_state(float* out) const final;
 
@@ -54,6 +84,9 @@ class AddedFeaturesWrapper : public Wrapper {
   int k_;
 
  private:
+  void on_reset(uint64_t seed) final;
+  void on_step(const int64_t* actions) final;
+
   int inner_obs_dim_;
   uint64_t salt_;
   std::mt19937_64 rng_;
@@ -109,11 +142,11 @@ struct ObsNoiseOptions {
 class ObsNoise final : public Wrapper {
  public:
   ObsNoise(std::unique_ptr<Env> inner, ObsNoiseOptions options, uint64_t salt);
-  void reset(uint64_t seed) override;
-  StepResult step(const int64_t* actions) override;
   void write_obs(float* out) const override;
 
  private:
+  void on_reset(uint64_t seed) override;
+  void on_step(const int64_t* actions) override;
   void draw();
   ObsNoiseOptions options_;
   uint64_t salt_;

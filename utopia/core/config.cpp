@@ -112,6 +112,20 @@ std::string ConfigReader::text(const std::string& key, const std::string& defaul
   return value;
 }
 
+std::vector<std::string> ConfigReader::text_list(const std::string& key,
+                                                 const std::vector<std::string>& default_value) {
+  std::vector<std::string> value = default_value;
+  if (const json* v = find(key)) {
+    bool all_strings = v->is_array();
+    if (all_strings)
+      for (const json& e : *v) all_strings = all_strings && e.is_string();
+    if (!all_strings) wrong_type(key_path(key), *v, "an array of strings");
+    value = v->get<std::vector<std::string>>();
+  }
+  (*resolved_)[key] = value;
+  return value;
+}
+
 std::string ConfigReader::choice(const std::string& key, const std::string& default_value,
                                  const std::vector<std::string>& allowed) {
   std::string value = text(key, default_value);

@@ -33,6 +33,8 @@ class ConfigReader {
                   int64_t max = std::numeric_limits<int64_t>::max());
   bool flag(const std::string& key, bool default_value);
   std::string text(const std::string& key, const std::string& default_value);
+  std::vector<std::string> text_list(const std::string& key,
+                                     const std::vector<std::string>& default_value);
   // A string that must be one of `allowed`.
   std::string choice(const std::string& key, const std::string& default_value,
                      const std::vector<std::string>& allowed);

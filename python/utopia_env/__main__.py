@@ -1,0 +1,60 @@
+"""python3 -m utopia_env <adapter> [options]: serve one environment on stdin/stdout.
+
+  mmdp        [--goal-reward 20] [--episode-limit 20]
+  smac        --map 3m [--kwargs JSON]           (StarCraft II and the smac package)
+  smaclite    --map 3m [--episode-limit N] [--kwargs JSON]
+  pettingzoo  --module pettingzoo.mpe.simple_spread_v3 --episode-limit 25
+              [--team-reward mean|sum] [--kwargs JSON]
+"""
+
+import argparse
+import json
+import sys
+
+from .server import serve
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="python3 -m utopia_env", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="adapter", required=True)
+    mmdp = sub.add_parser("mmdp")
+    mmdp.add_argument("--goal-reward", type=int, default=20)
+    mmdp.add_argument("--episode-limit", type=int, default=20)
+    smac = sub.add_parser("smac")
+    smac.add_argument("--map", required=True)
+    smac.add_argument("--kwargs", default="{}", help="StarCraft2Env keyword arguments (JSON)")
+    lite = sub.add_parser("smaclite")
+    lite.add_argument("--map", required=True)
+    lite.add_argument("--episode-limit", type=int, default=None)
+    lite.add_argument("--kwargs", default="{}", help="gymnasium.make keyword arguments (JSON)")
+    zoo = sub.add_parser("pettingzoo")
+    zoo.add_argument("--module", required=True, help="a module with parallel_env(**kwargs)")
+    zoo.add_argument("--episode-limit", type=int, required=True)
+    zoo.add_argument("--team-reward", choices=["mean", "sum"], default="mean")
+    zoo.add_argument("--kwargs", default="{}", help="parallel_env keyword arguments (JSON)")
+    args = parser.parse_args(argv)
+
+    if args.adapter == "mmdp":
+        from .mmdp import Mmdp
+
+        make = lambda: Mmdp(args.goal_reward, args.episode_limit)  # noqa: E731
+    elif args.adapter == "smac":
+        from .smac import Smac
+
+        make = lambda: Smac(args.map, **json.loads(args.kwargs))  # noqa: E731
+    elif args.adapter == "smaclite":
+        from .smaclite import Smaclite
+
+        make = lambda: Smaclite(args.map, args.episode_limit, **json.loads(args.kwargs))  # noqa
+    else:
+        from .pettingzoo import make as make_zoo
+
+        make = lambda: make_zoo(args.module, args.episode_limit, args.team_reward,  # noqa
+                                **json.loads(args.kwargs))
+    serve(make)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
