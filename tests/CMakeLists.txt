@@ -30,3 +30,7 @@ catch_discover_tests(test_lib PROPERTIES TIMEOUT 600)
 
 # The command line: exit codes and messages.
 include(${CMAKE_CURRENT_SOURCE_DIR}/cli_tests.cmake)
+
+# The Python side of the external-env bridge (standard library only).
+add_test(NAME python.utopia_env
+         COMMAND python3 -m unittest discover -s ${CMAKE_CURRENT_SOURCE_DIR}/python -v)

@@ -40,3 +40,13 @@ utopia_cli_test(render_svg 0 "wrote .*render_3m.svg: [0-9]+ steps"
 utopia_cli_test(render_not_smacsim 2 "error: utopia render draws smacsim episodes only"
                 ${UTOPIA_BIN} render --policy ${CLI_WORK}/run_eval_resume --out ${CLI_WORK}/x.svg)
 set_tests_properties(cli.render_not_smacsim PROPERTIES DEPENDS cli.run_eval_resume)
+
+# The external-env bridge: QMIX on the Python mmdp learns the optimum; a child that
+# crashes mid-run stops the run with a clear error, its checkpoint intact, no child left.
+utopia_cli_test(external_mmdp_qmix 0 "eval end step +5.00 \\(optimum 5\\)"
+                ${UTOPIA_BIN} run ${EXPERIMENTS}/external/mmdp_qmix.json --quiet)
+add_test(NAME cli.external_fault
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_external_fault.sh ${UTOPIA_BIN}
+                 ${EXPERIMENTS}/external/mmdp_qmix.json
+                 ${CMAKE_CURRENT_SOURCE_DIR}/external/faulty_server.py ${CLI_WORK}/external_fault)
+set_tests_properties(cli.external_mmdp_qmix cli.external_fault PROPERTIES TIMEOUT 300)

@@ -1,5 +1,7 @@
 // Every shipped experiment file is valid and runs end to end at a tiny budget.
+#include <cstdlib>
 #include <filesystem>
+#include <map>
 
 #include <catch2/catch.hpp>
 
@@ -12,6 +14,26 @@
 
 using namespace utopia;
 namespace fs = std::filesystem;
+
+namespace {
+
+// An external env whose server needs a package this machine may lack (StarCraft II's
+// SMAC, SMAClite, PettingZoo) runs only where Python can import it; the file is
+// parsed (every key checked) either way.
+bool server_available(const runner::Experiment& x) {
+  if (x.env_name != "external") return true;
+  static const std::map<std::string, std::string> module_of = {
+      {"smac", "smac.env"}, {"smaclite", "smaclite"}, {"pettingzoo", "pettingzoo"}};
+  const auto& command = x.config["env"]["command"];
+  for (size_t i = 0; i + 1 < command.size(); ++i) {
+    auto it = module_of.find(command[i + 1].get<std::string>());
+    if (command[i] == "utopia_env" && it != module_of.end())
+      return std::system(("python3 -c 'import " + it->second + "' 2> /dev/null").c_str()) == 0;
+  }
+  return true;
+}
+
+}  // namespace
 
 TEST_CASE("every shipped experiment file runs at a tiny budget", "[runner][experiments]") {
   std::vector<fs::path> files;
@@ -34,6 +56,10 @@ TEST_CASE("every shipped experiment file runs at a tiny budget", "[runner][exper
       x = runner::load_experiment(file.string(), tiny);
     }
     REQUIRE_FALSE(x.description.empty());
+    if (!server_available(x)) {
+      WARN("not run (its env server's Python package is not installed): " << file.string());
+      continue;
+    }
     std::string dir = test::fresh_dir("shipped_" + file.stem().string());
     runner::TrainerOptions options;
     options.quiet = true;

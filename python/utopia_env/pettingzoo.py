@@ -12,11 +12,11 @@ is env.state() where the env has one, else all observations side by side.
 
 import importlib
 
+from .protocol import flatten
+
 
 def _flat(x):
-    import numpy
-
-    return numpy.asarray(x, dtype=numpy.float32).ravel()
+    return [float(v) for v in flatten(x)]
 
 
 class ParallelEnvAdapter:
@@ -29,11 +29,11 @@ class ParallelEnvAdapter:
         self.episode_limit = int(episode_limit)
         self.team_reward = team_reward
         self.n_actions = max(int(env.action_space(a).n) for a in self.agents)
-        self.obs_dim = max(self._split(env.observation_space(a).sample(), {})[0].size
+        self.obs_dim = max(len(self._split(env.observation_space(a).sample(), {})[0])
                            for a in self.agents)
         self.has_state = True
         obs, infos = self._reset(0)
-        self.state_dim = self._state(obs).size
+        self.state_dim = len(self._state(obs))
         self.t = 0
 
     def _reset(self, seed):
@@ -48,19 +48,20 @@ class ParallelEnvAdapter:
             observation = observation["observation"]
         return _flat(observation), mask
 
-    def _rows(self, obs, infos):
-        import numpy
-
-        rows = numpy.zeros((len(self.agents), self.obs_dim), dtype=numpy.float32)
-        avail = numpy.zeros((len(self.agents), self.n_actions), dtype=numpy.uint8)
+    def _rows(self, obs, infos, live=None):
+        """Per-agent rows; an agent not in `live` (default: those observed) is gone."""
+        live = set(obs) if live is None else live
+        rows = [[0.0] * self.obs_dim for _ in self.agents]
+        avail = [[0] * self.n_actions for _ in self.agents]
         for i, agent in enumerate(self.agents):
-            if agent not in obs:
-                avail[i, 0] = 1  # gone: a no-op
+            if agent not in live or agent not in obs:
+                avail[i][0] = 1  # gone: a no-op
                 continue
             flat, mask = self._split(obs[agent], infos.get(agent, {}))
-            rows[i, :flat.size] = flat
+            rows[i][:len(flat)] = flat
             own = int(self.env.action_space(agent).n)
-            avail[i, :own] = 1 if mask is None else numpy.asarray(mask, dtype=bool)[:own]
+            mask = [1] * own if mask is None else [1 if m else 0 for m in flatten(mask)[:own]]
+            avail[i][:own] = mask
         return rows, avail
 
     def _state(self, obs):
@@ -69,7 +70,7 @@ class ParallelEnvAdapter:
                 return _flat(self.env.state())
             except (NotImplementedError, AttributeError):
                 self.has_state = False
-        return self._rows(obs, {})[0].ravel()
+        return [v for row in self._rows(obs, {})[0] for v in row]
 
     def spec(self):
         return {"name": self.name, "n_agents": len(self.agents), "obs_dim": int(self.obs_dim),
@@ -93,7 +94,7 @@ class ParallelEnvAdapter:
         terminated = all(terms.get(a, False) for a in live) or (
             not self.env.agents and not any(truncs.values()))
         truncated = not terminated and (len(ended) == len(live) or self.t >= self.episode_limit)
-        rows, avail = self._rows(obs, infos)
+        rows, avail = self._rows(obs, infos, set(self.env.agents))
         return rows, self._state(obs), avail, reward, terminated, truncated, {}
 
     def close(self):

@@ -7,7 +7,7 @@ import json
 import sys
 
 
-def _flatten(values):
+def flatten(values):
     """A flat list of Python numbers from nested lists, tuples or numpy arrays."""
     if hasattr(values, "ravel"):  # numpy, without importing it
         return values.ravel().tolist()
@@ -24,7 +24,7 @@ def _flatten(values):
 
 def encode_floats(values):
     """Base64 of little-endian float32."""
-    data = array.array("f", [float(v) for v in _flatten(values)])
+    data = array.array("f", [float(v) for v in flatten(values)])
     if sys.byteorder != "little":
         data.byteswap()
     return base64.b64encode(data.tobytes()).decode("ascii")
@@ -32,7 +32,7 @@ def encode_floats(values):
 
 def encode_flags(values):
     """Base64 of one byte (0 or 1) per value."""
-    return base64.b64encode(bytes(1 if v else 0 for v in _flatten(values))).decode("ascii")
+    return base64.b64encode(bytes(1 if v else 0 for v in flatten(values))).decode("ascii")
 
 
 def read_message(stream):

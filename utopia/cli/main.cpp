@@ -15,6 +15,7 @@
 #include "utopia/algos/model_based/model_based.h"
 #include "utopia/algos/registry.h"
 #include "utopia/core/config.h"
+#include "utopia/core/experiment_file.h"
 #include "utopia/core/errors.h"
 #include "utopia/core/progress.h"
 #include "utopia/core/rng.h"
@@ -212,10 +213,12 @@ int cmd_list() {
   return 0;
 }
 
-int cmd_envbench(const std::string& env_name, const std::string& map, int num_envs, int64_t steps,
-                 bool no_obs, bool as_json) {
+int cmd_envbench(const std::string& env_name, const std::string& map,
+                 const std::vector<std::string>& sets, int num_envs, int64_t steps, bool no_obs,
+                 bool as_json) {
   json input = {{"name", env_name}};
   if (!map.empty()) input["map"] = map;
+  for (const auto& s : sets) apply_override(input, s);
   json resolved;
   ConfigReader reader(input, resolved, "env");
   envs::EnvMaker maker = envs::parse_env_config(reader);
@@ -311,6 +314,7 @@ int main(int argc, char** argv) {
       app.add_subcommand("list", "environments, wrappers, algorithms, experiment files");
 
   std::string bench_env = "smacsim", bench_map;
+  std::vector<std::string> bench_sets;
   int bench_envs = 1;
   int64_t bench_steps = 1000000;
   bool bench_no_obs = false, bench_json = false;
@@ -318,6 +322,8 @@ int main(int argc, char** argv) {
       app.add_subcommand("envbench", "env-only throughput under a uniform random policy");
   envbench->add_option("--env", bench_env, "environment name")->capture_default_str();
   envbench->add_option("--map", bench_map, "map (smacsim)");
+  envbench->add_option("--set", bench_sets,
+                       "an env key: PATH=VALUE (VALUE is JSON), e.g. command='[\"python3\", ...]'");
   envbench->add_option("--envs", bench_envs, "env copies stepped in turn")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
@@ -372,7 +378,8 @@ int main(int argc, char** argv) {
     if (render->parsed())
       return cmd_render(render_map, render_policy, render_out, render_seed, render_frame);
     if (envbench->parsed())
-      return cmd_envbench(bench_env, bench_map, bench_envs, bench_steps, bench_no_obs, bench_json);
+      return cmd_envbench(bench_env, bench_map, bench_sets, bench_envs, bench_steps, bench_no_obs,
+                          bench_json);
   } catch (const UserError& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
     return 2;

@@ -12,8 +12,23 @@ uint64_t eval_seed(uint64_t run_seed) { return derive_seed(run_seed, stream_id("
 
 EvalResult evaluate(algos::Algorithm& algorithm, const envs::EnvMaker& make_env, int episodes,
                     uint64_t seed) {
+  return Evaluator(make_env, episodes, seed).evaluate(algorithm);
+}
+
+Evaluator::Evaluator(envs::EnvMaker make_env, int episodes, uint64_t seed)
+    : make_env_(std::move(make_env)), episodes_(episodes), seed_(seed) {}
+
+Evaluator::~Evaluator() = default;
+
+EvalResult Evaluator::evaluate(algos::Algorithm& algorithm) {
   constexpr int kMaxParallel = 32;
-  EpisodeRunner runner(make_env, std::min(episodes, kMaxParallel), seed);
+  const int episodes = episodes_;
+  if (!runner_)
+    runner_ = std::make_unique<EpisodeRunner>(make_env_, std::min(episodes, kMaxParallel), seed_);
+  EpisodeRunner& runner = *runner_;
+  // Episode indices restart at 0: every evaluation plays the same episodes.
+  runner.vector_env().set_episode_counters(
+      std::vector<int64_t>(static_cast<size_t>(runner.vector_env().size()), 0));
   std::vector<envs::EpisodeStats> all;
   while (static_cast<int>(all.size()) < episodes) {
     auto batch = runner.run(algorithm, 0, /*explore=*/false, nullptr);

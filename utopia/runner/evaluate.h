@@ -2,12 +2,15 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <optional>
 
 #include "envs/env.h"
 #include "utopia/algos/algorithm.h"
 
 namespace utopia::runner {
+
+class EpisodeRunner;
 
 struct EvalResult {
   int episodes = 0;
@@ -22,6 +25,21 @@ struct EvalResult {
 // run sees the same episodes, so evaluations are comparable across a run.
 EvalResult evaluate(algos::Algorithm& algorithm, const envs::EnvMaker& make_env, int episodes,
                     uint64_t seed);
+
+// The same, keeping its env copies from one evaluation to the next (an external env's
+// child processes start once per run, not once per evaluation).
+class Evaluator {
+ public:
+  Evaluator(envs::EnvMaker make_env, int episodes, uint64_t seed);
+  ~Evaluator();
+  EvalResult evaluate(algos::Algorithm& algorithm);
+
+ private:
+  envs::EnvMaker make_env_;
+  int episodes_;
+  uint64_t seed_;
+  std::unique_ptr<EpisodeRunner> runner_;  // built at the first evaluation
+};
 
 // The seed of a run's evaluation episodes.
 uint64_t eval_seed(uint64_t run_seed);

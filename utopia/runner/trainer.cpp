@@ -186,11 +186,12 @@ TrainResult train(const Experiment& x, const std::string& run_dir, const Trainer
   OpenRow row = OpenRow::from_json(st.open_row);
   int64_t saved_at = options.resume ? st.env_steps : -1;
   // After each batch (and once at the end): evaluate, write a row, checkpoint, as due.
+  Evaluator evaluator(x.make_env, x.eval.episodes, eval_seed(x.train.seed));
   auto after_batch = [&](bool last) {
     MetricRow out;
     bool write_row = last || st.env_steps >= st.next_log;
     if (last || st.env_steps >= st.next_eval) {
-      EvalResult ev = evaluate(*algorithm, x.make_env, x.eval.episodes, eval_seed(x.train.seed));
+      EvalResult ev = evaluator.evaluate(*algorithm);
       st.last_eval = eval_to_json(ev, st.env_steps);
       if (st.best_eval.is_null() || ev.return_mean > st.best_eval["return_mean"].get<double>())
         st.best_eval = {{"return_mean", ev.return_mean}, {"env_steps", st.env_steps}};
