@@ -22,8 +22,9 @@ struct DiffusionConfig {
   std::string sampler = "ddpm";     // "ddpm" | "ddim" (deterministic, ddim_steps jumps)
   int64_t ddim_steps = 3;
   std::vector<int64_t> widths = {128, 64};
-  bool condition_on_global =
-      true;  // context includes the RSSM state h (else own last action and id only)
+  // Context includes the RSSM state h_t (else own last action and id only). Off: with
+  // h_t the denoiser learned to output the model's prediction and ignore the observation.
+  bool condition_on_global = false;
   double lr = 1e-3;
   int64_t batch_rows = 1024;  // observation rows per diffusion/guidance step
 };
