@@ -22,9 +22,10 @@ struct DiffusionConfig {
   std::string sampler = "ddpm";     // "ddpm" | "ddim" (deterministic, ddim_steps jumps)
   int64_t ddim_steps = 3;
   std::vector<int64_t> widths = {128, 64};
-  // Context includes the RSSM state h_t (else own last action and id only). Off: with
-  // h_t the denoiser learned to output the model's prediction and ignore the observation.
-  bool condition_on_global = false;
+  // Context includes the RSSM state h_t (else own last action and id only). On by default:
+  // mmdp's 50-episode protocol needs it (quickstart end step 5 with it, 14.5 without);
+  // the filter check turns it off, as with h_t the denoiser outputs the model's prediction.
+  bool condition_on_global = true;
   double lr = 1e-3;
   int64_t batch_rows = 1024;  // observation rows per diffusion/guidance step
 };
