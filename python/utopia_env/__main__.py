@@ -1,6 +1,6 @@
 """python3 -m utopia_env <adapter> [options]: serve one environment on stdin/stdout.
 
-  mmdp        [--goal-reward 20] [--episode-limit 20]
+  mmdp        [--goal-reward 20] [--episode-limit 20] [--step-delay-ms 0]
   smac        --map 3m [--kwargs JSON]           (StarCraft II and the smac package)
   smaclite    --map 3m [--episode-limit N] [--kwargs JSON]
   pettingzoo  --module pettingzoo.mpe.simple_spread_v3 --episode-limit 25
@@ -21,6 +21,8 @@ def main(argv=None):
     mmdp = sub.add_parser("mmdp")
     mmdp.add_argument("--goal-reward", type=int, default=20)
     mmdp.add_argument("--episode-limit", type=int, default=20)
+    mmdp.add_argument("--step-delay-ms", type=float, default=0.0,
+                      help="sleep this long per step (a stand-in for a slow simulator)")
     smac = sub.add_parser("smac")
     smac.add_argument("--map", required=True)
     smac.add_argument("--kwargs", default="{}", help="StarCraft2Env keyword arguments (JSON)")
@@ -38,7 +40,7 @@ def main(argv=None):
     if args.adapter == "mmdp":
         from .mmdp import Mmdp
 
-        make = lambda: Mmdp(args.goal_reward, args.episode_limit)  # noqa: E731
+        make = lambda: Mmdp(args.goal_reward, args.episode_limit, args.step_delay_ms)  # noqa
     elif args.adapter == "smac":
         from .smac import Smac
 

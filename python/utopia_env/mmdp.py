@@ -6,12 +6,16 @@ INIT, SIDE1, REBOUND, SIDE2, GOAL = range(5)
 STAY, FORWARD, BACK = range(3)
 
 
+import time
+
+
 class Mmdp:
-    def __init__(self, goal_reward=20, episode_limit=20):
+    def __init__(self, goal_reward=20, episode_limit=20, step_delay_ms=0.0):
         if goal_reward not in (1, 20):
             raise ValueError("goal_reward must be 1 or 20")
         self.goal_reward = float(goal_reward)
         self.episode_limit = int(episode_limit)
+        self.step_delay = float(step_delay_ms) / 1000.0  # to measure the bridge's concurrency
         self.nodes = [INIT, INIT]
         self.t = 0
 
@@ -49,6 +53,8 @@ class Mmdp:
     def step(self, actions):
         if len(actions) != 2 or any(a not in (STAY, FORWARD, BACK) for a in actions):
             raise ValueError("mmdp takes two actions in {0, 1, 2}, got %r" % (actions,))
+        if self.step_delay > 0:
+            time.sleep(self.step_delay)  # a stand-in for a slow simulator (StarCraft II)
         for i in range(2):
             if self.nodes[i] == GOAL:
                 continue
