@@ -23,9 +23,15 @@ std::vector<std::string> all_env_configs() {
       R"([{"name": "distractors"}, {"name": "controlled_distractors"}, {"name": "obs_noise"}])",
   };
   std::vector<std::string> out;
-  for (const auto& entry : envs::env_catalog())
+  for (const auto& entry : envs::env_catalog()) {
+    // The external env needs a server: the Python mmdp's.
+    std::string keys = entry.name == "external"
+                           ? R"(, "command": ["python3", "-m", "utopia_env", "mmdp"])"
+                           : "";
     for (const auto& wrappers : wrapper_sets)
-      out.push_back(fmt::format(R"({{"name": "{}", "wrappers": {}}})", entry.name, wrappers));
+      out.push_back(
+          fmt::format(R"({{"name": "{}"{}, "wrappers": {}}})", entry.name, keys, wrappers));
+  }
   out.push_back(R"({"name": "mmdp", "goal_reward": 1})");
   for (const auto& map : envs::smacsim::map_names())
     out.push_back(fmt::format(R"({{"name": "smacsim", "map": "{}"}})", map));
