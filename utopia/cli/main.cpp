@@ -15,8 +15,8 @@
 #include "utopia/algos/model_based/model_based.h"
 #include "utopia/algos/registry.h"
 #include "utopia/core/config.h"
-#include "utopia/core/experiment_file.h"
 #include "utopia/core/errors.h"
+#include "utopia/core/experiment_file.h"
 #include "utopia/core/progress.h"
 #include "utopia/core/rng.h"
 #include "utopia/runner/checkpoint.h"
@@ -240,9 +240,13 @@ int cmd_envbench(const std::string& env_name, const std::string& map,
   if (as_json) {
     std::printf("%s\n", out.dump().c_str());
   } else {
-    std::printf("%s%s: %lld env steps (%lld episodes) in %.2f s on one thread%s\n",
-                env_name.c_str(), map.empty() ? "" : (" " + map).c_str(),
-                static_cast<long long>(r.env_steps), static_cast<long long>(r.episodes), r.seconds,
+    const std::string where =
+        env_name == "external" ? fmt::format("with {} child processes", num_envs)
+        : num_envs == 1        ? std::string("on one thread")
+                               : fmt::format("on one thread, {} copies in turn", num_envs);
+    std::printf("%s%s: %lld env steps (%lld episodes) in %.2f s %s%s\n", env_name.c_str(),
+                map.empty() ? "" : (" " + map).c_str(), static_cast<long long>(r.env_steps),
+                static_cast<long long>(r.episodes), r.seconds, where.c_str(),
                 no_obs ? " (observations not read)" : " (observations and state read every step)");
     std::printf("  env steps/s    %.0f\n  agent steps/s  %.0f\n", r.env_steps_per_s,
                 r.agent_steps_per_s);
