@@ -8,7 +8,9 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <ostream>
 #include <regex>
+#include <streambuf>
 
 #include <fmt/format.h>
 #include <zlib.h>
@@ -50,9 +52,68 @@ void write_all(int fd, const char* data, size_t size, const std::string& path) {
   }
 }
 
+// A stream buffer that writes to a file descriptor in 1 MiB blocks and keeps the
+// CRC-32 and size of everything written.
+class CrcFileBuffer : public std::streambuf {
+ public:
+  CrcFileBuffer(int fd, std::string path) : fd_(fd), path_(std::move(path)), block_(1 << 20) {
+    setp(block_.data(), block_.data() + block_.size());
+  }
+  uint32_t crc() const { return static_cast<uint32_t>(crc_); }
+  uint64_t size() const { return size_; }
+  // Writes what is buffered; throws on a write error.
+  void drain() {
+    const size_t n = static_cast<size_t>(pptr() - pbase());
+    if (n == 0) return;
+    crc_ = crc32(crc_, reinterpret_cast<const Bytef*>(pbase()), static_cast<uInt>(n));
+    size_ += n;
+    write_all(fd_, pbase(), n, path_);
+    setp(block_.data(), block_.data() + block_.size());
+  }
+
+ protected:
+  int_type overflow(int_type c) override {
+    drain();
+    if (!traits_type::eq_int_type(c, traits_type::eof())) {
+      *pptr() = traits_type::to_char_type(c);
+      pbump(1);
+    }
+    return traits_type::not_eof(c);
+  }
+  int sync() override {
+    drain();
+    return 0;
+  }
+
+ private:
+  int fd_;
+  std::string path_;
+  std::vector<char> block_;
+  uLong crc_ = crc32(0L, Z_NULL, 0);
+  uint64_t size_ = 0;
+};
+
+void write_header(int fd, uint64_t size, uint32_t crc, const std::string& path) {
+  char header[kHeaderSize];
+  std::memcpy(header, kMagic, sizeof(kMagic));
+  std::memcpy(header + sizeof(kMagic), &size, sizeof(size));
+  std::memcpy(header + sizeof(kMagic) + sizeof(size), &crc, sizeof(crc));
+  if (::lseek(fd, 0, SEEK_SET) != 0)
+    throw std::runtime_error(
+        fmt::format("seeking in \"{}\" failed: {}", path, std::strerror(errno)));
+  write_all(fd, header, kHeaderSize, path);
+}
+
 }  // namespace
 
 void write_checkpoint_file(const std::string& path, const std::string& payload) {
+  write_checkpoint_file(path, [&](std::ostream& out) {
+    out.write(payload.data(), static_cast<std::streamsize>(payload.size()));
+  });
+}
+
+void write_checkpoint_file(const std::string& path,
+                           const std::function<void(std::ostream&)>& write_payload) {
   fs::path target(path);
   fs::create_directories(target.parent_path());
   std::string tmp = path + ".tmp";
@@ -61,14 +122,17 @@ void write_checkpoint_file(const std::string& path, const std::string& payload) 
     throw std::runtime_error(
         fmt::format("cannot create checkpoint \"{}\": {}", tmp, std::strerror(errno)));
   try {
-    char header[kHeaderSize];
-    uint64_t size = payload.size();
-    uint32_t crc = crc32_of(payload);
-    std::memcpy(header, kMagic, sizeof(kMagic));
-    std::memcpy(header + sizeof(kMagic), &size, sizeof(size));
-    std::memcpy(header + sizeof(kMagic) + sizeof(size), &crc, sizeof(crc));
-    write_all(fd, header, kHeaderSize, tmp);
-    write_all(fd, payload.data(), payload.size(), tmp);
+    // The header's place first; its size and CRC are known once the payload is out.
+    write_header(fd, 0, 0, tmp);
+    CrcFileBuffer buffer(fd, tmp);
+    {
+      std::ostream out(&buffer);
+      out.exceptions(std::ios::badbit);
+      write_payload(out);
+      out.flush();
+    }
+    buffer.drain();
+    write_header(fd, buffer.size(), buffer.crc(), tmp);
     if (::fsync(fd) != 0)
       throw std::runtime_error(
           fmt::format("fsync of \"{}\" failed: {}", tmp, std::strerror(errno)));
@@ -89,20 +153,28 @@ void write_checkpoint_file(const std::string& path, const std::string& payload) 
 std::string read_checkpoint_file(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw CheckpointError(fmt::format("cannot open checkpoint \"{}\".", path));
-  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (bytes.size() < kHeaderSize || std::memcmp(bytes.data(), kMagic, sizeof(kMagic)) != 0)
+  char header[kHeaderSize];
+  in.read(header, kHeaderSize);
+  if (in.gcount() != static_cast<std::streamsize>(kHeaderSize) ||
+      std::memcmp(header, kMagic, sizeof(kMagic)) != 0)
     throw CheckpointError(fmt::format(
         "checkpoint \"{}\" is not a utopia checkpoint (bad header); refusing to load it.", path));
   uint64_t size = 0;
   uint32_t crc = 0;
-  std::memcpy(&size, bytes.data() + sizeof(kMagic), sizeof(size));
-  std::memcpy(&crc, bytes.data() + sizeof(kMagic) + sizeof(size), sizeof(crc));
-  if (bytes.size() - kHeaderSize != size)
+  std::memcpy(&size, header + sizeof(kMagic), sizeof(size));
+  std::memcpy(&crc, header + sizeof(kMagic) + sizeof(size), sizeof(crc));
+  // The payload is read straight into its string: a large checkpoint is held once.
+  const auto file_size = static_cast<uint64_t>(fs::file_size(path));
+  const uint64_t payload_bytes = file_size - kHeaderSize;
+  if (payload_bytes != size)
     throw CheckpointError(
         fmt::format("checkpoint \"{}\" is truncated or padded ({} payload bytes, header says {}); "
                     "refusing to load it.",
-                    path, bytes.size() - kHeaderSize, size));
-  std::string payload = bytes.substr(kHeaderSize);
+                    path, payload_bytes, size));
+  std::string payload(static_cast<size_t>(size), '\0');
+  in.read(payload.data(), static_cast<std::streamsize>(size));
+  if (static_cast<uint64_t>(in.gcount()) != size)
+    throw CheckpointError(fmt::format("checkpoint \"{}\" could not be read whole.", path));
   if (crc32_of(payload) != crc)
     throw CheckpointError(fmt::format(
         "checkpoint \"{}\" is corrupted (CRC-32 mismatch); refusing to load it.", path));

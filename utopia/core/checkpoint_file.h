@@ -4,12 +4,18 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
+#include <iosfwd>
 #include <string>
 #include <vector>
 
 namespace utopia {
 
 void write_checkpoint_file(const std::string& path, const std::string& payload);
+// The same, with the payload streamed by `write_payload` straight into the file (its
+// size and CRC computed on the way), so a large replay buffer is never held twice.
+void write_checkpoint_file(const std::string& path,
+                           const std::function<void(std::ostream&)>& write_payload);
 
 // Returns the payload; throws CheckpointError naming the file if it is missing,
 // truncated, has a wrong magic or fails its checksum.

@@ -63,8 +63,7 @@ torch::serialize::InputArchive open_archive(const std::string& path, json& meta)
   std::string payload = read_checkpoint_file(path);
   torch::serialize::InputArchive archive;
   try {
-    std::istringstream in(payload);
-    archive.load_from(in);
+    archive.load_from(payload.data(), payload.size());
     meta = json::parse(algos::read_string(archive, "meta"));
   } catch (const std::exception& e) {
     throw CheckpointError(fmt::format("checkpoint \"{}\" cannot be read: {}", path, e.what()));
@@ -102,9 +101,7 @@ void save_checkpoint(const std::string& path, const json& config, const TrainerS
   algorithm.save(algo);
   archive.write("algorithm", algo);
   archive.write("torch_rng", at::detail::getDefaultCPUGenerator().get_state());
-  std::ostringstream out;
-  archive.save_to(out);
-  write_checkpoint_file(path, out.str());
+  write_checkpoint_file(path, [&](std::ostream& out) { archive.save_to(out); });
 }
 
 TrainerState load_checkpoint(const std::string& path, const json& config,
