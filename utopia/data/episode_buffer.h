@@ -40,8 +40,8 @@ class EpisodeBuffer {
   // The given episodes (slots), cut to the longest of them.
   EpisodeTensors gather(const std::vector<int64_t>& slots) const;
 
-  // Writes the filled slots. (LibTorch serialises a slice with its whole storage, so the
-  // file holds the allocated capacity, up to 2x the filled part; see issue 4's note.)
+  // Writes the filled slots. LibTorch serialises a slice with its whole storage, so the
+  // file holds the allocated capacity (up to twice the filled part) until this copies.
   void save(torch::serialize::OutputArchive& archive) const;
   void load(torch::serialize::InputArchive& archive);
 
