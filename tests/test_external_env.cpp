@@ -125,11 +125,11 @@ TEST_CASE("the Python mmdp through the bridge gives exactly the in-process episo
   bridged.reset_all();
   local.reset_all();
   std::mt19937 rng(5);
-  std::uniform_int_distribution<int64_t> action(0, 2);
+  std::discrete_distribution<int64_t> action({1, 3, 1});  // stay, forward (mostly), back
   std::vector<int64_t> actions(6);
   int episodes = 0;
   for (int t = 0; t < 600; ++t) {
-    for (auto& a : actions) a = action(rng) == 2 ? 2 : action(rng) > 0;  // mostly forward
+    for (auto& a : actions) a = action(rng);
     bridged.step(actions);
     local.step(actions);
     REQUIRE(bridged.obs() == local.obs());

@@ -32,7 +32,7 @@ class ParallelEnvAdapter:
         self.obs_dim = max(len(self._split(env.observation_space(a).sample(), {})[0])
                            for a in self.agents)
         self.has_state = True
-        obs, infos = self._reset(0)
+        obs, _ = self._reset(0)
         self.state_dim = len(self._state(obs))
         self.t = 0
 
