@@ -78,6 +78,7 @@ add_library(utopia_lib STATIC
   utopia/algos/value_based/td_lambda.cpp
   utopia/algos/value_based/qmix.cpp
   utopia/algos/mappo/mappo_options.cpp
+  utopia/algos/mappo/chunking.cpp
   utopia/algos/mappo/gae.cpp
   utopia/algos/mappo/ppo_loss.cpp
   utopia/algos/mappo/mappo.cpp

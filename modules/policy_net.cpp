@@ -29,13 +29,25 @@ PolicyNetImpl::PolicyNetImpl(PolicyNetOptions o) : options_(o) {
   orthogonal(head_, o.output_gain);
 }
 
+torch::Tensor PolicyNetImpl::trunk(const torch::Tensor& inputs) {
+  auto x = options_.layer_norm_input ? norm_->forward(inputs) : inputs;
+  return torch::relu(fc2_->forward(torch::relu(fc1_->forward(x))));
+}
+
 std::tuple<torch::Tensor, torch::Tensor> PolicyNetImpl::forward(const torch::Tensor& inputs,
                                                                 const torch::Tensor& h0) {
-  auto x = options_.layer_norm_input ? norm_->forward(inputs) : inputs;
-  x = torch::relu(fc2_->forward(torch::relu(fc1_->forward(x))));
+  auto x = trunk(inputs);
   torch::Tensor h = h0;
   if (options_.recurrent) std::tie(x, h) = gru_->forward(x, h0);
   return {head_->forward(x), h};
+}
+
+std::tuple<torch::Tensor, torch::Tensor> PolicyNetImpl::forward_with_states(
+    const torch::Tensor& inputs, const torch::Tensor& h0) {
+  TORCH_CHECK(options_.recurrent, "forward_with_states needs a recurrent PolicyNet");
+  // A one-layer GRU's output at step t is its state after step t.
+  auto states = std::get<0>(gru_->forward(trunk(inputs), h0));
+  return {head_->forward(states), states};
 }
 
 torch::Tensor PolicyNetImpl::initial_state(int64_t rows) const {

@@ -28,10 +28,17 @@ class PolicyNetImpl : public torch::nn::Module {
   // inputs [rows, T, input_dim], h0 [1, rows, hidden] -> (out [rows, T, output_dim], h)
   std::tuple<torch::Tensor, torch::Tensor> forward(const torch::Tensor& inputs,
                                                    const torch::Tensor& h0);
+  // As forward(), but the second output is the GRU's state after every step
+  // [rows, T, hidden] (recurrent nets only): where training chunks start.
+  std::tuple<torch::Tensor, torch::Tensor> forward_with_states(const torch::Tensor& inputs,
+                                                               const torch::Tensor& h0);
   torch::Tensor initial_state(int64_t rows) const;
   const PolicyNetOptions& options() const { return options_; }
+  torch::nn::Linear& head() { return head_; }  // PopArt rescales it
 
  private:
+  torch::Tensor trunk(const torch::Tensor& inputs);
+
   PolicyNetOptions options_;
   torch::nn::LayerNorm norm_{nullptr};
   torch::nn::Linear fc1_{nullptr}, fc2_{nullptr}, head_{nullptr};

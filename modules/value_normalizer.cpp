@@ -47,4 +47,11 @@ double ValueNormalizerImpl::stddev() const {
   return (running_mean_sq_ / debias - mean * mean).clamp_min(1e-2).sqrt().item<double>();
 }
 
+void popart_rescale(torch::nn::Linear& layer, double old_mean, double old_std, double new_mean,
+                    double new_std) {
+  torch::NoGradGuard no_grad;
+  layer->weight.mul_(old_std / new_std);
+  layer->bias.mul_(old_std).add_(old_mean - new_mean).div_(new_std);
+}
+
 }  // namespace utopia::modules

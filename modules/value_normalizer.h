@@ -3,6 +3,7 @@
 #pragma once
 
 #include <torch/nn/module.h>
+#include <torch/nn/modules/linear.h>
 
 namespace utopia::modules {
 
@@ -26,5 +27,12 @@ class ValueNormalizerImpl : public torch::nn::Module {
   torch::Tensor running_mean_, running_mean_sq_, debiasing_term_;  // buffers: checkpointed
 };
 TORCH_MODULE(ValueNormalizer);
+
+// PopArt's output-preserving step: after the statistics moved from (old_mean, old_std)
+// to (new_mean, new_std), rescales the layer that outputs normalised values so that
+// new_std * y' + new_mean == old_std * y + old_mean for every input:
+// W' = W old_std / new_std, b' = (old_std b + old_mean - new_mean) / new_std.
+void popart_rescale(torch::nn::Linear& layer, double old_mean, double old_std, double new_mean,
+                    double new_std);
 
 }  // namespace utopia::modules

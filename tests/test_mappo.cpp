@@ -1,17 +1,21 @@
-// MAPPO's pieces on hand-computed values: GAE, the PPO losses, ValueNorm, dead-agent
-// masks; and exact resume of a MAPPO run.
+// MAPPO's pieces on hand-computed values: GAE, the PPO losses, ValueNorm and PopArt,
+// dead-agent masks, data chunking, the learning-rate schedule; and exact resume of a
+// MAPPO run.
 #include <cmath>
 #include <filesystem>
 
 #include <torch/torch.h>
 #include <catch2/catch.hpp>
 
+#include "modules/policy_net.h"
 #include "modules/value_normalizer.h"
 #include "resume_check.h"
+#include "utopia/algos/mappo/chunking.h"
 #include "utopia/algos/mappo/gae.h"
 #include "utopia/algos/mappo/mappo.h"
 #include "utopia/algos/mappo/ppo_loss.h"
 #include "utopia/core/checkpoint_file.h"
+#include "utopia/core/errors.h"
 #include "utopia/core/metrics.h"
 #include "utopia/runner/checkpoint.h"
 #include "utopia/runner/trainer.h"
@@ -72,6 +76,119 @@ TEST_CASE("ValueNorm tracks debiased running moments and inverts", "[modules][ma
   REQUIRE(torch::allclose(norm->denormalize(norm->normalize(x)), x, 1e-5, 1e-6));
 }
 
+TEST_CASE("PopArt's rescale keeps the denormalised outputs", "[modules][mappo]") {
+  torch::manual_seed(3);
+  torch::nn::Linear layer(1, 1);
+  {
+    torch::NoGradGuard no_grad;
+    layer->weight.fill_(2.0f);
+    layer->bias.fill_(1.0f);
+  }
+  // stats (0, 1) -> (1, 2): W' = 2 * 1/2 = 1, b' = (1 * 1 + 0 - 1) / 2 = 0
+  modules::popart_rescale(layer, 0.0, 1.0, 1.0, 2.0);
+  REQUIRE(layer->weight.item<float>() == Approx(1.0f));
+  REQUIRE(layer->bias.item<float>() == Approx(0.0f));
+  // x = 3: before 1 * (2 * 3 + 1) + 0 = 7; after 2 * (1 * 3 + 0) + 1 = 7
+  REQUIRE(2.0f * layer->forward(torch::tensor({{3.0f}})).item<float>() + 1.0f == Approx(7.0f));
+
+  torch::nn::Linear wide(5, 3);
+  auto x = torch::randn({4, 5});
+  auto before = wide->forward(x).detach() * 0.7 + 2.5;
+  modules::popart_rescale(wide, 2.5, 0.7, -1.0, 3.0);
+  REQUIRE(torch::allclose(wide->forward(x) * 3.0 - 1.0, before, 1e-5, 1e-5));
+}
+
+TEST_CASE("chunks: layout, initial states, and the same outputs as whole sequences",
+          "[algos][mappo]") {
+  // One row of 5 steps in chunks of 2: [1 2] [3 4] [5 pad]
+  auto row = torch::arange(1, 6, torch::kFloat32).view({1, 5});
+  auto chunks = algos::to_chunks(row, 2);
+  REQUIRE(chunks.sizes() == std::vector<int64_t>{3, 2});
+  const float expected[3][2] = {{1, 2}, {3, 4}, {5, 0}};
+  for (int c = 0; c < 3; ++c)
+    for (int t = 0; t < 2; ++t) REQUIRE(chunks[c][t].item<float>() == expected[c][t]);
+  // States after steps 1..5 are 1..5: chunks start from 0, the state after step 2, after 4.
+  auto starts = algos::chunk_initial_states(row.unsqueeze(2), 2);
+  REQUIRE(starts.sizes() == std::vector<int64_t>{1, 3, 1});
+  REQUIRE(starts[0][0][0].item<float>() == 0.0f);
+  REQUIRE(starts[0][1][0].item<float>() == 2.0f);
+  REQUIRE(starts[0][2][0].item<float>() == 4.0f);
+  REQUIRE(algos::chunk_count(6, 3) == 2);
+  REQUIRE(algos::chunk_count(7, 3) == 3);
+
+  // A GRU run chunk by chunk from those starts gives the whole sequence's outputs.
+  torch::manual_seed(5);
+  modules::PolicyNet net(modules::PolicyNetOptions{4, 6, 8, true, true, 1.0});
+  auto inputs = torch::randn({3, 7, 4});
+  torch::NoGradGuard no_grad;
+  auto [whole, states] = net->forward_with_states(inputs, net->initial_state(3));
+  auto whole_again = std::get<0>(net->forward(inputs, net->initial_state(3)));
+  REQUIRE(torch::allclose(whole, whole_again));
+  auto chunked = std::get<0>(
+      net->forward(algos::to_chunks(inputs, 3), algos::chunk_initial_states(states, 3)));
+  REQUIRE(chunked.sizes() == std::vector<int64_t>{9, 3, 6});
+  auto rejoined = chunked.view({3, 9, 6}).slice(1, 0, 7);
+  REQUIRE(torch::allclose(rejoined, whole, 1e-5, 1e-6));
+}
+
+TEST_CASE("MAPPO options: PopArt needs ValueNorm, a linear schedule needs its length",
+          "[algos][mappo]") {
+  auto config = test::small_qmix_config(200, 1);
+  config["algo"] = {{"name", "mappo"}, {"popart", true}, {"value_norm", false}};
+  REQUIRE_THROWS_WITH(runner::parse_experiment(config, "x"),
+                      Catch::Contains("algo.popart") && Catch::Contains("value_norm: true"));
+  config["algo"] = {{"name", "mappo"}, {"lr_schedule", "linear"}};
+  REQUIRE_THROWS_WITH(runner::parse_experiment(config, "x"),
+                      Catch::Contains("algo.lr_decay_env_steps") && Catch::Contains("required"));
+  config["algo"] = {{"name", "mappo"}, {"critic_input", "obs"}};
+  REQUIRE_THROWS_AS(runner::parse_experiment(config, "x"), ConfigError);
+}
+
+TEST_CASE("MAPPO's agent-specific critic sees the state and the agent's observation",
+          "[algos][mappo]") {
+  auto config = test::small_qmix_config(200, 1);
+  config["algo"] = {{"name", "mappo"}, {"hidden", 16}};
+  auto state_only = runner::parse_experiment(config, "x");
+  config["algo"]["critic_input"] = "agent_specific";
+  auto agent_specific = runner::parse_experiment(config, "x");
+  auto env = state_only.make_env();
+  const int64_t obs_dim = env->spec().obs_dim;
+  auto a = state_only.make_algorithm(env->spec(), 0)->parameter_snapshot();
+  auto b = agent_specific.make_algorithm(env->spec(), 0)->parameter_snapshot();
+  // The critic's input grows by obs_dim: its LayerNorm (weight and bias) and its first layer.
+  REQUIRE(static_cast<int64_t>(b.size() - a.size()) == obs_dim * (2 + 16));
+}
+
+TEST_CASE("MAPPO's linear schedule lowers both learning rates to 0 at its end", "[algos][mappo]") {
+  auto config = test::small_qmix_config(1000, 1);
+  config["env"] = {{"name", "tiger_trap"}};
+  config["algo"] = {{"name", "mappo"},         {"hidden", 16},
+                    {"ppo_epochs", 1},         {"lr", 1e-3},
+                    {"lr_schedule", "linear"}, {"lr_decay_env_steps", 800}};
+  auto x = runner::parse_experiment(config, "mappo_lr");
+  const std::string dir = test::fresh_dir("mappo_lr");
+  runner::TrainerOptions quiet;
+  quiet.quiet = true;
+  REQUIRE(runner::train(x, dir, quiet).finished);
+  auto rows = read_metrics_jsonl((fs::path(dir) / "metrics.jsonl").string());
+  double previous_steps = 0;
+  int checked = 0;
+  for (const auto& row : rows) {
+    const double steps = row.at("env_steps");
+    if (row.count("losses/actor_lr")) {
+      // Each update in the row ran at an env step in (previous row, this row].
+      const double lr = row.at("losses/actor_lr");
+      INFO("env steps " << steps);
+      REQUIRE(lr <= 1e-3 * std::max(0.0, 1.0 - previous_steps / 800) + 1e-12);
+      REQUIRE(lr >= 1e-3 * std::max(0.0, 1.0 - steps / 800) - 1e-12);
+      if (previous_steps >= 800) REQUIRE(lr == 0.0);
+      ++checked;
+    }
+    previous_steps = steps;
+  }
+  REQUIRE(checked >= 5);
+}
+
 TEST_CASE("dead agents (only the no-op available) are masked out", "[algos][mappo]") {
   auto avail = torch::tensor({{1, 0, 0}, {0, 1, 1}, {1, 1, 1}, {1, 0, 1}}).to(torch::kBool);
   auto m = algos::active_agent_mask(avail);
@@ -83,15 +200,22 @@ TEST_CASE("dead agents (only the no-op available) are masked out", "[algos][mapp
 
 TEST_CASE("MAPPO: a run stopped at N and resumed to 2N equals the uninterrupted run",
           "[runner][resume][mappo]") {
-  for (bool recurrent : {true, false}) {
-    INFO("recurrent " << recurrent);
+  for (int variant : {0, 1, 2}) {
+    INFO("variant " << variant << " (0: GRU, 1: MLP, 2: GRU on chunks, PopArt, AS, linear lr)");
     auto config = test::small_qmix_config(1200, 2);
     config["env"] = {{"name", "tiger_trap"}};
     config["algo"] = {{"name", "mappo"},
                       {"ppo_epochs", 3},
                       {"num_mini_batch", 2},
                       {"hidden", 16},
-                      {"recurrent", recurrent}};
+                      {"recurrent", variant != 1}};
+    if (variant == 2) {
+      config["algo"]["data_chunk_length"] = 2;
+      config["algo"]["popart"] = true;
+      config["algo"]["critic_input"] = "agent_specific";
+      config["algo"]["lr_schedule"] = "linear";
+      config["algo"]["lr_decay_env_steps"] = 1200;
+    }
     auto x = runner::parse_experiment(config, "mappo_resume");
     auto c = test::compare_resume(x, "mappo_resume", 600);
     REQUIRE(c.full_finished);

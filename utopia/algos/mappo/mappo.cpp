@@ -6,6 +6,7 @@
 #include <torch/torch.h>
 
 #include "utopia/algos/action_sampling.h"
+#include "utopia/algos/mappo/chunking.h"
 #include "utopia/algos/mappo/gae.h"
 #include "utopia/algos/mappo/ppo_loss.h"
 #include "utopia/algos/serialize.h"
@@ -23,6 +24,23 @@ torch::Tensor blob(const void* data, std::vector<int64_t> sizes, torch::Dtype dt
 // [B*N, T, X] -> [B, T, N, X]
 torch::Tensor to_btn(const torch::Tensor& rows, int64_t batch, int64_t agents) {
   return rows.view({batch, agents, rows.size(1), rows.size(2)}).permute({0, 2, 1, 3});
+}
+
+// [B, T, N, ...] -> [B*N, T, ...], row = b * N + agent (the layout of with_agent_id).
+torch::Tensor per_row(const torch::Tensor& x) {
+  auto sizes = x.sizes().vec();
+  std::vector<int64_t> out{sizes[0] * sizes[2], sizes[1]};
+  out.insert(out.end(), sizes.begin() + 3, sizes.end());
+  return x.transpose(1, 2).reshape(out);
+}
+
+void set_learning_rate(torch::optim::Optimizer& optimizer, double lr) {
+  for (auto& group : optimizer.param_groups())
+    static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
+}
+
+double learning_rate(torch::optim::Optimizer& optimizer) {
+  return static_cast<torch::optim::AdamOptions&>(optimizer.param_groups().front().options()).lr();
 }
 
 }  // namespace
@@ -44,12 +62,9 @@ Mappo::Mappo(const envs::EnvSpec& spec, MappoOptions options, uint64_t seed)
   modules::PolicyNetOptions actor{
       obs_dim_ + id, n_actions_, options_.hidden, options_.recurrent, options_.layer_norm_input,
       0.01};
-  modules::PolicyNetOptions critic{(options_.centralised_critic ? state_dim_ : obs_dim_) + id,
-                                   1,
-                                   options_.hidden,
-                                   options_.recurrent,
-                                   options_.layer_norm_input,
-                                   1.0};
+  modules::PolicyNetOptions critic{critic_input_dim() + id,   1,
+                                   options_.hidden,           options_.recurrent,
+                                   options_.layer_norm_input, 1.0};
   actor_ = modules::PolicyNet(actor);
   critic_ = modules::PolicyNet(critic);
   value_norm_ = modules::ValueNormalizer();
@@ -57,6 +72,18 @@ Mappo::Mappo(const envs::EnvSpec& spec, MappoOptions options, uint64_t seed)
       actor_->parameters(), torch::optim::AdamOptions(options_.lr).eps(options_.optim_eps));
   critic_optimizer_ = std::make_unique<torch::optim::Adam>(
       critic_->parameters(), torch::optim::AdamOptions(options_.critic_lr).eps(options_.optim_eps));
+}
+
+int64_t Mappo::critic_input_dim() const {
+  switch (options_.critic_input) {
+    case CriticInput::state:
+      return state_dim_;
+    case CriticInput::agent_specific:
+      return state_dim_ + obs_dim_;
+    case CriticInput::observation:
+      return obs_dim_;
+  }
+  return 0;
 }
 
 void Mappo::begin_episodes(int num_envs) { hidden_ = actor_->initial_state(num_envs * n_agents_); }
@@ -92,11 +119,13 @@ torch::Tensor Mappo::with_agent_id(const torch::Tensor& per_agent) const {
 }
 
 torch::Tensor Mappo::critic_inputs(const torch::Tensor& obs, const torch::Tensor& state) const {
-  if (!options_.centralised_critic) return with_agent_id(obs);
-  return with_agent_id(state.unsqueeze(2).expand({-1, -1, n_agents_, -1}));
+  if (options_.critic_input == CriticInput::observation) return with_agent_id(obs);
+  auto per_agent_state = state.unsqueeze(2).expand({-1, -1, n_agents_, -1});
+  if (options_.critic_input == CriticInput::state) return with_agent_id(per_agent_state);
+  return with_agent_id(torch::cat({per_agent_state, obs}, 3));
 }
 
-MetricRow Mappo::update(const data::EpisodeBatch& b) {
+MetricRow Mappo::update(const data::EpisodeBatch& b, int64_t env_steps) {
   const auto& s = b.shape;
   const int64_t e = b.n_episodes, limit = s.max_steps, n = n_agents_;
   const int64_t steps = *std::max_element(b.length.begin(), b.length.end());
@@ -112,66 +141,111 @@ MetricRow Mappo::update(const data::EpisodeBatch& b) {
   auto terminated = blob(b.terminated.data(), {e, limit}, torch::kFloat32).slice(1, 0, steps);
   auto filled = blob(b.filled.data(), {e, limit}, torch::kFloat32).slice(1, 0, steps);
   auto mask = filled.unsqueeze(2) * active_agent_mask(avail);  // [E, T, N]
-  auto unavailable = avail.logical_not();
 
-  auto actor_in = with_agent_id(obs.slice(1, 0, steps));  // [E*N, T, in]
-  auto critic_in = critic_inputs(obs, state);             // [E*N, T+1, in]
-  auto policy = [&](const torch::Tensor& rows_in, int64_t episodes, const torch::Tensor& blocked) {
-    auto logits = to_btn(
-        std::get<0>(actor_->forward(rows_in, actor_->initial_state(rows_in.size(0)))), episodes, n);
-    return torch::log_softmax(logits.masked_fill(blocked, kMaskedLogit), 3);
-  };
-  auto value = [&](const torch::Tensor& rows_in, int64_t episodes) {
-    return to_btn(std::get<0>(critic_->forward(rows_in, critic_->initial_state(rows_in.size(0)))),
-                  episodes, n)
-        .squeeze(3);
-  };
+  if (options_.linear_lr_decay) {
+    const double left = std::max(0.0, 1.0 - static_cast<double>(env_steps) /
+                                                static_cast<double>(options_.lr_decay_env_steps));
+    set_learning_rate(*actor_optimizer_, options_.lr * left);
+    set_learning_rate(*critic_optimizer_, options_.critic_lr * left);
+  }
 
-  torch::Tensor old_log_probs, old_values, advantages, returns;
+  // Rows are (episode, agent) pairs, row = episode * N + agent; training units are rows
+  // or, with data chunking, chunks of rows.
+  const int64_t rows = e * n;
+  const bool chunked =
+      options_.recurrent && options_.data_chunk_length > 0 && options_.data_chunk_length < steps;
+  const int64_t length = chunked ? options_.data_chunk_length : steps;
+  auto actor_in = with_agent_id(obs.slice(1, 0, steps));  // [R, T, in]
+  auto critic_in = critic_inputs(obs, state);             // [R, T+1, in]
+  auto blocked = per_row(avail.logical_not());            // [R, T, A]
+  auto row_actions = per_row(actions);                    // [R, T]
+
+  torch::Tensor old_log_probs, old_values, advantages, returns, actor_h0, critic_h0;
   {
     torch::NoGradGuard no_grad;
-    old_log_probs = policy(actor_in, e, unavailable).gather(3, actions.unsqueeze(3)).squeeze(3);
-    old_values = value(critic_in, e);  // [E, T+1, N], critic scale
-    auto values = options_.value_norm ? value_norm_->denormalize(old_values) : old_values;
+    torch::Tensor logits, actor_states, values, critic_states;
+    if (chunked) {
+      std::tie(logits, actor_states) =
+          actor_->forward_with_states(actor_in, actor_->initial_state(rows));
+      std::tie(values, critic_states) =
+          critic_->forward_with_states(critic_in, critic_->initial_state(rows));
+      actor_h0 = chunk_initial_states(actor_states, length);
+      critic_h0 = chunk_initial_states(critic_states.slice(1, 0, steps), length);
+    } else {
+      logits = std::get<0>(actor_->forward(actor_in, actor_->initial_state(rows)));
+      values = std::get<0>(critic_->forward(critic_in, critic_->initial_state(rows)));
+      actor_h0 = actor_->initial_state(rows);
+      critic_h0 = critic_->initial_state(rows);
+    }
+    old_log_probs = torch::log_softmax(logits.masked_fill(blocked, kMaskedLogit), 2)
+                        .gather(2, row_actions.unsqueeze(2))
+                        .squeeze(2);                       // [R, T]
+    auto critic_values = to_btn(values, e, n).squeeze(3);  // [E, T+1, N], critic scale
+    auto team_values =
+        options_.value_norm ? value_norm_->denormalize(critic_values) : critic_values;
     advantages = gae_advantages(reward.unsqueeze(2), terminated.unsqueeze(2), filled.unsqueeze(2),
-                                values, options_.gamma, options_.gae_lambda);
-    returns = advantages + values.slice(1, 0, steps);
+                                team_values, options_.gamma, options_.gae_lambda);
+    returns = advantages + team_values.slice(1, 0, steps);
+    old_values = critic_values.slice(1, 0, steps);
     if (options_.value_norm) {
+      const double old_mean = value_norm_->mean(), old_std = value_norm_->stddev();
       value_norm_->update(returns, mask);
+      if (options_.popart) {
+        const double mean = value_norm_->mean(), std = value_norm_->stddev();
+        modules::popart_rescale(critic_->head(), old_mean, old_std, mean, std);
+        old_values = (old_values * old_std + (old_mean - mean)) / std;  // the critic's new scale
+      }
       returns = value_norm_->normalize(returns);
     }
     auto count = mask.sum().clamp_min(1.0);
     auto mean = (advantages * mask).sum() / count;
     auto var = (((advantages - mean) * mask).pow(2)).sum() / count;
     advantages = (advantages - mean) / (var.sqrt() + 1e-5);
-    old_values = old_values.slice(1, 0, steps);
+  }
+
+  auto units = [&](const torch::Tensor& per_row_tensor) {
+    return chunked ? to_chunks(per_row_tensor, length) : per_row_tensor;
+  };
+  auto unit_actor_in = units(actor_in), unit_critic_in = units(critic_in.slice(1, 0, steps));
+  auto unit_blocked = units(blocked), unit_actions = units(row_actions);
+  auto unit_old_log_probs = units(old_log_probs), unit_old_values = units(per_row(old_values));
+  auto unit_advantages = units(per_row(advantages)), unit_returns = units(per_row(returns));
+  auto unit_mask = units(per_row(mask));  // [U, L]
+  std::vector<int64_t> kept;              // units with at least one active step
+  {
+    auto active = (unit_mask.sum(1) > 0).contiguous();
+    const bool* a = active.data_ptr<bool>();
+    for (int64_t u = 0; u < active.size(0); ++u)
+      if (a[u]) kept.push_back(u);
   }
 
   PpoLossOptions loss_options{options_.clip, options_.value_clip, options_.huber_delta};
   MetricRow sums;
   int64_t count = 0;
-  std::vector<int64_t> order(static_cast<size_t>(e));
-  std::iota(order.begin(), order.end(), 0);
-  for (int64_t epoch = 0; epoch < options_.ppo_epochs; ++epoch) {
-    std::shuffle(order.begin(), order.end(), rng_);
-    const int64_t groups = std::min(options_.num_mini_batch, e);
+  const int64_t n_kept = static_cast<int64_t>(kept.size());
+  const int64_t groups = std::min(options_.num_mini_batch, n_kept);
+  for (int64_t epoch = 0; epoch < options_.ppo_epochs && n_kept > 0; ++epoch) {
+    std::shuffle(kept.begin(), kept.end(), rng_);
     for (int64_t g = 0; g < groups; ++g) {
-      std::vector<int64_t> episodes, rows;
-      for (int64_t k = g; k < e; k += groups) episodes.push_back(order[static_cast<size_t>(k)]);
-      for (int64_t ep : episodes)
-        for (int64_t a = 0; a < n; ++a) rows.push_back(ep * n + a);
-      auto ei = torch::tensor(episodes, torch::kInt64), ri = torch::tensor(rows, torch::kInt64);
-      const int64_t m = static_cast<int64_t>(episodes.size());
-      auto log_probs_all = policy(actor_in.index_select(0, ri), m, unavailable.index_select(0, ei));
+      std::vector<int64_t> picked;
+      for (int64_t k = g; k < n_kept; k += groups) picked.push_back(kept[static_cast<size_t>(k)]);
+      auto idx = torch::tensor(picked, torch::kInt64);
+      auto logits = std::get<0>(
+          actor_->forward(unit_actor_in.index_select(0, idx), actor_h0.index_select(1, idx)));
+      auto log_probs_all = torch::log_softmax(
+          logits.masked_fill(unit_blocked.index_select(0, idx), kMaskedLogit), 2);
       PpoLossInput in;
-      in.log_probs = log_probs_all.gather(3, actions.index_select(0, ei).unsqueeze(3)).squeeze(3);
-      in.entropy = -(log_probs_all.exp() * log_probs_all).sum(3);
-      in.old_log_probs = old_log_probs.index_select(0, ei);
-      in.advantages = advantages.index_select(0, ei);
-      in.policy_mask = mask.index_select(0, ei);
-      in.values = value(critic_in.index_select(0, ri).slice(1, 0, steps), m);
-      in.old_values = old_values.index_select(0, ei);
-      in.returns = returns.index_select(0, ei);
+      in.log_probs =
+          log_probs_all.gather(2, unit_actions.index_select(0, idx).unsqueeze(2)).squeeze(2);
+      in.entropy = -(log_probs_all.exp() * log_probs_all).sum(2);
+      in.old_log_probs = unit_old_log_probs.index_select(0, idx);
+      in.advantages = unit_advantages.index_select(0, idx);
+      in.policy_mask = unit_mask.index_select(0, idx);
+      in.values = std::get<0>(critic_->forward(unit_critic_in.index_select(0, idx),
+                                               critic_h0.index_select(1, idx)))
+                      .squeeze(2);
+      in.old_values = unit_old_values.index_select(0, idx);
+      in.returns = unit_returns.index_select(0, idx);
       in.value_mask = in.policy_mask;
       PpoLosses losses = ppo_losses(in, loss_options);
 
@@ -180,22 +254,25 @@ MetricRow Mappo::update(const data::EpisodeBatch& b) {
       ++count;
     }
   }
-  for (auto& [name, v] : sums) v /= static_cast<double>(count);
+  for (auto& [name, v] : sums) v /= static_cast<double>(std::max<int64_t>(count, 1));
+  if (options_.linear_lr_decay) sums["losses/actor_lr"] = learning_rate(*actor_optimizer_);
   ++updates_;
   return sums;
 }
 
-std::vector<MetricRow> Mappo::train(int64_t /*env_steps*/, int64_t /*episodes*/) {
+std::vector<MetricRow> Mappo::train(int64_t env_steps, int64_t /*episodes*/) {
   if (batch_.n_episodes == 0) return {};
-  MetricRow row = update(batch_);
+  MetricRow row = update(batch_, env_steps);
   batch_.n_episodes = 0;  // on-policy: each batch trains once
   return {row};
 }
 
 std::vector<std::string> Mappo::metric_names() const {
-  return {"losses/policy_loss",     "losses/value_loss", "losses/entropy",
-          "losses/approx_kl",       "losses/clipfrac",   "losses/actor_grad_norm",
-          "losses/critic_grad_norm"};
+  std::vector<std::string> names = {
+      "losses/policy_loss", "losses/value_loss",      "losses/entropy",         "losses/approx_kl",
+      "losses/clipfrac",    "losses/actor_grad_norm", "losses/critic_grad_norm"};
+  if (options_.linear_lr_decay) names.push_back("losses/actor_lr");
+  return names;
 }
 
 void Mappo::save(torch::serialize::OutputArchive& archive) const {

@@ -1,8 +1,11 @@
 // MAPPO and IPPO (one learner; the critic's input is the switch), after the MAPPO
 // code (marlbenchmark/on-policy): a shared actor with the agent id appended, recurrent
-// or MLP; a critic on the global state (MAPPO) or the agent's own observation (IPPO);
+// or MLP; a critic on the global state (MAPPO; or MAPPO's agent-specific state: the
+// global state and the agent's observation) or the agent's own observation (IPPO);
 // GAE on the team reward; PPO clipping; clipped Huber value loss on ValueNorm'd
-// targets; entropy bonus; masks for padding, dead agents and unavailable actions.
+// targets (PopArt as an option); entropy bonus; masks for padding, dead agents and
+// unavailable actions; recurrent training on whole episodes or on chunks of them; an
+// optional linear learning-rate decay.
 //
 // Training runs on the batch of whole episodes just collected (on-policy): old log
 // probabilities and values are recomputed from the same parameters that acted, so the
@@ -45,7 +48,8 @@ class Mappo final : public Algorithm {
   // obs [B, T, N, O] -> [B*N, T, O (+N)]; state [B, T, S] -> [B*N, T, S (+N)]
   torch::Tensor with_agent_id(const torch::Tensor& per_agent) const;
   torch::Tensor critic_inputs(const torch::Tensor& obs, const torch::Tensor& state) const;
-  MetricRow update(const data::EpisodeBatch& batch);
+  int64_t critic_input_dim() const;
+  MetricRow update(const data::EpisodeBatch& batch, int64_t env_steps);
 
   MappoOptions options_;
   int64_t n_agents_, n_actions_, obs_dim_, state_dim_;

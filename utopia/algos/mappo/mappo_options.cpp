@@ -1,12 +1,17 @@
 #include "utopia/algos/mappo/mappo_options.h"
 
 #include "utopia/core/config.h"
+#include "utopia/core/errors.h"
 
 namespace utopia::algos {
 
 MappoOptions parse_mappo_options(ConfigReader& c, const std::string& name) {
   MappoOptions o;
-  o.centralised_critic = name == "mappo";
+  if (name == "ippo") {
+    o.critic_input = CriticInput::observation;
+  } else if (c.choice("critic_input", "state", {"state", "agent_specific"}) == "agent_specific") {
+    o.critic_input = CriticInput::agent_specific;
+  }
   o.recurrent = c.flag("recurrent", o.recurrent);
   o.hidden = c.integer("hidden", o.hidden, 1, 4096);
   o.layer_norm_input = c.flag("layer_norm_input", o.layer_norm_input);
@@ -16,6 +21,7 @@ MappoOptions parse_mappo_options(ConfigReader& c, const std::string& name) {
   o.optim_eps = c.real("optim_eps", o.optim_eps, 0.0, 1.0);
   o.ppo_epochs = c.integer("ppo_epochs", o.ppo_epochs, 1, 1000);
   o.num_mini_batch = c.integer("num_mini_batch", o.num_mini_batch, 1, 4096);
+  o.data_chunk_length = c.integer("data_chunk_length", o.data_chunk_length, 0, 100000);
   o.clip = c.real("clip", o.clip, 0.0, 10.0);
   o.value_clip = c.real("value_clip", o.value_clip, 0.0, 1e6);
   o.huber_delta = c.real("huber_delta", o.huber_delta, 0.0, 1e6);
@@ -25,6 +31,17 @@ MappoOptions parse_mappo_options(ConfigReader& c, const std::string& name) {
   o.gamma = c.real("gamma", o.gamma, 0.0, 1.0);
   o.gae_lambda = c.real("gae_lambda", o.gae_lambda, 0.0, 1.0);
   o.value_norm = c.flag("value_norm", o.value_norm);
+  o.popart = c.flag("popart", o.popart);
+  if (o.popart && !o.value_norm)
+    throw ConfigError(c.key_path("popart") +
+                      ": PopArt rescales the critic by the value statistics, so it needs "
+                      "value_norm: true");
+  o.linear_lr_decay = c.choice("lr_schedule", "constant", {"constant", "linear"}) == "linear";
+  o.lr_decay_env_steps = c.integer("lr_decay_env_steps", o.lr_decay_env_steps, 0);
+  if (o.linear_lr_decay && o.lr_decay_env_steps == 0)
+    throw ConfigError(c.key_path("lr_decay_env_steps") +
+                      ": required with lr_schedule \"linear\" (expected a positive env step "
+                      "count at which the learning rates reach 0, usually train.env_steps)");
   return o;
 }
 

@@ -1,7 +1,10 @@
 // Options of MAPPO and IPPO. Defaults follow the MAPPO code (marlbenchmark/on-policy,
 // config.py): rmappo with GRU 64, Adam 5e-4 (eps 1e-5), 15 PPO epochs, 1 mini-batch,
 // clip 0.2, entropy 0.01, clipped Huber value loss (delta 10), grad-norm clip 10,
-// GAE 0.95, gamma 0.99, ValueNorm on, input LayerNorm, orthogonal init.
+// GAE 0.95, gamma 0.99, ValueNorm on, input LayerNorm, orthogonal init. Two defaults
+// differ from it on purpose: recurrent training runs on whole episodes
+// (data_chunk_length 0; the reference cuts 10-step chunks) and the learning rate is
+// constant (the reference's use_linear_lr_decay is off too).
 #pragma once
 
 #include <cstdint>
@@ -13,9 +16,16 @@ class ConfigReader;
 
 namespace utopia::algos {
 
+// What the critic sees (besides the agent id).
+enum class CriticInput {
+  state,           // MAPPO: the env's global state
+  agent_specific,  // MAPPO's "AS" state: the global state and the agent's own observation
+  observation,     // IPPO (name "ippo"): the agent's own observation
+};
+
 struct MappoOptions {
-  bool centralised_critic = true;  // MAPPO: V(state, agent id); IPPO (name "ippo"): V(own obs)
-  bool recurrent = true;           // GRU actor and critic (rmappo); false: MLPs
+  CriticInput critic_input = CriticInput::state;  // "critic_input": state | agent_specific
+  bool recurrent = true;                          // GRU actor and critic (rmappo); false: MLPs
   int64_t hidden = 64;
   bool layer_norm_input = true;
   bool agent_id = true;  // one-hot agent id appended to actor and critic inputs
@@ -23,7 +33,11 @@ struct MappoOptions {
   double critic_lr = 5e-4;
   double optim_eps = 1e-5;
   int64_t ppo_epochs = 15;
-  int64_t num_mini_batch = 1;  // over episodes (whole episodes are the recurrent chunks)
+  int64_t num_mini_batch = 1;  // over chunks (or whole episodes)
+  // Recurrent training cuts each agent's episode into chunks of this many steps, each
+  // started from the hidden state the acting parameters reach there (the reference's
+  // data_chunk_length, 10 there); 0: whole episodes. MLPs ignore it.
+  int64_t data_chunk_length = 0;
   double clip = 0.2;
   double value_clip = 0.2;
   double huber_delta = 10.0;  // 0: squared error
@@ -33,6 +47,13 @@ struct MappoOptions {
   double gamma = 0.99;
   double gae_lambda = 0.95;
   bool value_norm = true;
+  // With value_norm: rescale the critic's output layer whenever the statistics move, so
+  // its denormalised outputs are unchanged (PopArt, the reference's use_popart).
+  bool popart = false;
+  // "constant", or "linear": both learning rates fall linearly from their value at env
+  // step 0 to 0 at lr_decay_env_steps (required then; usually the run's budget).
+  bool linear_lr_decay = false;
+  int64_t lr_decay_env_steps = 0;  // 0 with "linear" is an error
 };
 
 // Reads the `algo` section for `name` ("mappo" or "ippo").
