@@ -52,6 +52,20 @@ std::vector<float> final_parameters(const runner::Experiment& x, const std::stri
   return algorithm->parameter_snapshot();
 }
 
+// Env steps of the checkpoints the last session of a run wrote, from its log.txt
+// ("checkpoint .../ckpt-N.utck" lines after the last "resuming" line).
+std::vector<int64_t> checkpoint_steps_logged(const std::string& run_dir) {
+  std::ifstream in(fs::path(run_dir) / "log.txt");
+  std::vector<int64_t> steps;
+  for (std::string line; std::getline(in, line);) {
+    if (line.find("  resuming ") != std::string::npos) steps.clear();
+    auto at = line.find("/ckpt-");
+    if (line.find("  checkpoint ") != std::string::npos && at != std::string::npos)
+      steps.push_back(std::stoll(line.substr(at + 6, 12)));
+  }
+  return steps;
+}
+
 }  // namespace
 
 TEST_CASE("QMIX: a run stopped at N and resumed to 2N equals the uninterrupted run",
@@ -84,6 +98,26 @@ TEST_CASE("QMIX: a run stopped at N and resumed to 2N equals the uninterrupted r
     auto pa = final_parameters(x, full), pb = final_parameters(x, parts);
     REQUIRE(pa.size() > 1000);
     REQUIRE(pa == pb);  // bit for bit
+
+    // A run that died after a scheduled checkpoint (its stop checkpoint removed) resumes
+    // from that one, ends the same, and checkpoints where the uninterrupted run did (not
+    // again after its first batch).
+    std::string crashed = test::fresh_dir("resume_crashed");
+    REQUIRE_FALSE(runner::train(x, crashed, stop_at_half).finished);
+    fs::remove(list_checkpoints((fs::path(crashed) / "checkpoints").string()).back().path);
+    const int64_t restart =
+        list_checkpoints((fs::path(crashed) / "checkpoints").string()).back().env_steps;
+    REQUIRE(runner::train(x, crashed, resume).finished);
+    REQUIRE(same_rows(rows_a, timeless_rows(crashed)));
+    auto after_restart = [&](const std::string& dir) {
+      std::vector<int64_t> steps;
+      for (int64_t step : checkpoint_steps_logged(dir))
+        if (step > restart) steps.push_back(step);
+      return steps;
+    };
+    auto expected = after_restart(full);
+    REQUIRE(expected.size() >= 2);
+    REQUIRE(after_restart(crashed) == expected);
   }
 }
 

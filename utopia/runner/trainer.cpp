@@ -222,9 +222,11 @@ TrainResult train(const Experiment& x, const std::string& run_dir, const Trainer
     }
     st.open_row = row.to_json();
     if (last || st.env_steps >= st.next_checkpoint) {
+      // Advance first: the checkpoint holds the next due step, so a resumed run does not
+      // write another checkpoint after its first batch.
+      advance_past(st.next_checkpoint, x.checkpoint.interval, st.env_steps);
       save();
       saved_at = st.env_steps;
-      advance_past(st.next_checkpoint, x.checkpoint.interval, st.env_steps);
     }
   };
 
