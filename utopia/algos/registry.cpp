@@ -49,10 +49,12 @@ AlgorithmMaker parse_algo_config(ConfigReader& algo_config) {
     return [](const envs::EnvSpec& spec, uint64_t seed) -> std::unique_ptr<Algorithm> {
       return std::make_unique<RandomPolicy>(spec, seed);
     };
-  if (name == "heuristic")
-    return [](const envs::EnvSpec& spec, uint64_t seed) -> std::unique_ptr<Algorithm> {
-      return std::make_unique<HeuristicPolicy>(spec, seed);
+  if (name == "heuristic") {
+    HeuristicOptions options = parse_heuristic_options(algo_config);
+    return [options](const envs::EnvSpec& spec, uint64_t seed) -> std::unique_ptr<Algorithm> {
+      return std::make_unique<HeuristicPolicy>(spec, seed, options);
     };
+  }
   QmixOptions options = parse_qmix_options(algo_config, name);
   return [options](const envs::EnvSpec& spec, uint64_t seed) -> std::unique_ptr<Algorithm> {
     return std::make_unique<Qmix>(spec, options, seed);

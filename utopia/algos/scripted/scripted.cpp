@@ -8,6 +8,7 @@
 #include <torch/serialize/output-archive.h>
 
 #include "utopia/algos/serialize.h"
+#include "utopia/core/config.h"
 #include "utopia/core/errors.h"
 
 namespace utopia::algos {
@@ -58,8 +59,15 @@ void RandomPolicy::act(const float* /*obs*/, const uint8_t* avail, int num_envs,
   }
 }
 
-HeuristicPolicy::HeuristicPolicy(const envs::EnvSpec& spec, uint64_t seed)
-    : ScriptedPolicy(spec, seed) {
+HeuristicOptions parse_heuristic_options(ConfigReader& c) {
+  HeuristicOptions o;
+  o.weakest = c.choice("target", "nearest", {"nearest", "weakest"}) == "weakest";
+  o.search_east = c.choice("search", "stop", {"stop", "east"}) == "east";
+  return o;
+}
+
+HeuristicPolicy::HeuristicPolicy(const envs::EnvSpec& spec, uint64_t seed, HeuristicOptions options)
+    : ScriptedPolicy(spec, seed), options_(options) {
   const int n_enemies = spec.n_actions - static_cast<int>(kFirstTarget);
   for (int j = 0; j < n_enemies; ++j) {
     RowIndex r;
@@ -69,6 +77,7 @@ HeuristicPolicy::HeuristicPolicy(const envs::EnvSpec& spec, uint64_t seed)
     r.dx = feature_index(spec, p + "dx");
     r.dy = feature_index(spec, p + "dy");
     r.health = feature_index(spec, p + "health");
+    r.shield = feature_index(spec, p + "shield");
     if (r.dist < 0 || r.dx < 0 || r.dy < 0)
       throw ConfigError(fmt::format(
           "the heuristic policy needs SMAC-layout observations (features enemy{}_dist, _dx, _dy); "
@@ -125,14 +134,25 @@ int64_t HeuristicPolicy::choose(int row, int agent, const float* obs, const uint
   int& target = targets_[static_cast<size_t>(row)];
   if (target >= 0 && obs[enemies_[static_cast<size_t>(target)].dist] <= 0)
     target = -1;  // dead or unseen
-  if (target < 0) {
-    float nearest = 2.0f;
-    for (size_t j = 0; j < enemies_.size(); ++j) {
-      float dist = obs[enemies_[j].dist];
-      if (dist > 0 && dist < nearest) nearest = dist, target = static_cast<int>(j);
-    }
+  int nearest_enemy = -1;
+  float nearest = 2.0f;
+  for (size_t j = 0; j < enemies_.size(); ++j) {
+    float dist = obs[enemies_[j].dist];
+    if (dist > 0 && dist < nearest) nearest = dist, nearest_enemy = static_cast<int>(j);
   }
-  if (target < 0) return kStop;
+  if (options_.weakest) {
+    float least = 1e9f;
+    int weakest = -1;
+    for (size_t j = 0; j < enemies_.size(); ++j) {
+      if (!avail[kFirstTarget + static_cast<int64_t>(j)]) continue;
+      const RowIndex& r = enemies_[j];
+      float left = (r.health >= 0 ? obs[r.health] : 1.0f) + (r.shield >= 0 ? obs[r.shield] : 0.0f);
+      if (left < least - 1e-6f) least = left, weakest = static_cast<int>(j);
+    }
+    if (weakest >= 0) target = weakest;
+  }
+  if (target < 0) target = nearest_enemy;
+  if (target < 0) return options_.search_east && avail[kEast] ? kEast : kStop;
   if (avail[kFirstTarget + target]) return kFirstTarget + target;
   const RowIndex& r = enemies_[static_cast<size_t>(target)];
   return move_toward(obs[r.dx], obs[r.dy]);

@@ -1,7 +1,7 @@
 // Policies that do not learn: `random` (uniform over available actions) and
 // `heuristic` (every agent picks the nearest visible enemy and keeps attacking it,
-// walking into range first, which with a grouped army focuses fire; a medivac heals
-// the most damaged ally in range).
+// walking into range first, which with a grouped army focuses fire, or the weakest
+// enemy in range; a medivac heals the most damaged ally in range).
 // Experiment files run them with train.env_steps = 0: evaluation only.
 #pragma once
 
@@ -11,6 +11,10 @@
 
 #include "envs/env.h"
 #include "utopia/algos/algorithm.h"
+
+namespace utopia {
+class ConfigReader;
+}
 
 namespace utopia::algos {
 
@@ -44,11 +48,24 @@ class RandomPolicy final : public ScriptedPolicy {
   std::mt19937_64 eval_rng_;
 };
 
+struct HeuristicOptions {
+  // "nearest": each agent keeps the enemy nearest to it when chosen; "weakest": among
+  // enemies in attack range, the one with the least health (+ shield), the same choice
+  // for every agent that sees the same enemies, so fire converges.
+  bool weakest = false;
+  // With no enemy in sight: "stop" and wait, or "east": walk east, where SMAC's strip
+  // maps (marines, stalkers and zealots, MMM, 1c3s5z, 3s_vs_5z) put the enemy, to meet
+  // it on its march (observations carry no position).
+  bool search_east = false;
+};
+
+HeuristicOptions parse_heuristic_options(ConfigReader& config);
+
 // Reads SMAC-layout observations by feature name (enemy{j}_dist, ally{k}_health, ...),
 // so it works on any env that names its features as smacsim does.
 class HeuristicPolicy final : public ScriptedPolicy {
  public:
-  HeuristicPolicy(const envs::EnvSpec& spec, uint64_t seed);
+  HeuristicPolicy(const envs::EnvSpec& spec, uint64_t seed, HeuristicOptions options = {});
   void act(const float* obs, const uint8_t* avail, int num_envs, int64_t env_steps, bool explore,
            std::vector<int64_t>& actions) override;
 
@@ -57,8 +74,9 @@ class HeuristicPolicy final : public ScriptedPolicy {
  private:
   int64_t choose(int row, int agent, const float* obs, const uint8_t* avail);
   struct RowIndex {
-    int visible = -1, dist = -1, dx = -1, dy = -1, health = -1;
+    int visible = -1, dist = -1, dx = -1, dy = -1, health = -1, shield = -1;
   };
+  HeuristicOptions options_;
   std::vector<RowIndex> enemies_, allies_;
   std::vector<bool> is_healer_;
   std::vector<int> targets_;  // per (env, agent): the enemy being attacked, -1 for none
