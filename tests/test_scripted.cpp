@@ -52,7 +52,7 @@ std::vector<int64_t> act(algos::HeuristicOptions options, const Scene& scene) {
 
 }  // namespace
 
-TEST_CASE("heuristic: nearest or weakest enemy in range; stop or search east",
+TEST_CASE("heuristic: nearest or weakest enemy in range, stop or search east",
           "[algos][scripted]") {
   Scene scene;
   algos::HeuristicOptions nearest;
