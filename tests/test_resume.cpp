@@ -1,6 +1,9 @@
 // Checkpoints: round trip, exact resume, refusal of damaged or foreign checkpoints.
+#include <csignal>
 #include <filesystem>
 #include <fstream>
+
+#include <sys/resource.h>
 
 #include <torch/torch.h>
 #include <catch2/catch.hpp>
@@ -195,4 +198,35 @@ TEST_CASE("a damaged, missing or foreign checkpoint is refused and nothing resta
   std::string empty = test::fresh_dir("no_checkpoint");
   REQUIRE_THROWS_WITH(runner::train(x, empty, resume),
                       Catch::Contains("no checkpoint to resume from"));
+}
+
+TEST_CASE("a checkpoint write that runs out of space fails cleanly and keeps the last one",
+          "[runner][checkpoint]") {
+  // A file-size limit stands in for a full disk: writes past 1 MiB fail (EFBIG).
+  fs::path dir = test::fresh_dir("ckpt_full");
+  const std::string old_path = checkpoint_path(dir.string(), 100);
+  write_checkpoint_file(old_path, std::string(1000, 'x'));
+  torch::serialize::OutputArchive archive;
+  archive.write("big", torch::ones({4, 1 << 18}));  // 4 MiB through LibTorch's writer
+  const std::string path = checkpoint_path(dir.string(), 200);
+  rlimit saved{};
+  REQUIRE(getrlimit(RLIMIT_FSIZE, &saved) == 0);
+  auto previous_handler = std::signal(SIGXFSZ, SIG_IGN);
+  rlimit small = saved;
+  small.rlim_cur = 1 << 20;
+  REQUIRE(setrlimit(RLIMIT_FSIZE, &small) == 0);
+  std::string message;
+  try {
+    write_checkpoint_file(path, [&](std::ostream& out) { archive.save_to(out); });
+  } catch (const std::runtime_error& e) {
+    message = e.what();
+  }
+  setrlimit(RLIMIT_FSIZE, &saved);
+  std::signal(SIGXFSZ, previous_handler);
+  INFO(message);
+  REQUIRE(message.find("ckpt-000000000200.utck.tmp") != std::string::npos);
+  REQUIRE(message.find("File too large") != std::string::npos);
+  REQUIRE_FALSE(fs::exists(path));
+  REQUIRE_FALSE(fs::exists(path + ".tmp"));
+  REQUIRE(read_checkpoint_file(old_path) == std::string(1000, 'x'));
 }

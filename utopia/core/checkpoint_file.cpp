@@ -53,7 +53,10 @@ void write_all(int fd, const char* data, size_t size, const std::string& path) {
 }
 
 // A stream buffer that writes to a file descriptor in 1 MiB blocks and keeps the
-// CRC-32 and size of everything written.
+// CRC-32 and size of everything written. A write error (a full disk) is recorded and
+// everything after it discarded, not thrown: the payload writer (LibTorch's archive)
+// must run to its end, because an exception through it makes its writer's destructor
+// write again and abort the process. The caller checks error() afterwards.
 class CrcFileBuffer : public std::streambuf {
  public:
   CrcFileBuffer(int fd, std::string path) : fd_(fd), path_(std::move(path)), block_(1 << 20) {
@@ -61,14 +64,18 @@ class CrcFileBuffer : public std::streambuf {
   }
   uint32_t crc() const { return static_cast<uint32_t>(crc_); }
   uint64_t size() const { return size_; }
-  // Writes what is buffered; throws on a write error.
+  const std::string& error() const { return error_; }  // empty while every write succeeded
   void drain() {
     const size_t n = static_cast<size_t>(pptr() - pbase());
-    if (n == 0) return;
-    crc_ = crc32(crc_, reinterpret_cast<const Bytef*>(pbase()), static_cast<uInt>(n));
-    size_ += n;
-    write_all(fd_, pbase(), n, path_);
     setp(block_.data(), block_.data() + block_.size());
+    if (n == 0 || !error_.empty()) return;
+    crc_ = crc32(crc_, reinterpret_cast<const Bytef*>(block_.data()), static_cast<uInt>(n));
+    size_ += n;
+    try {
+      write_all(fd_, block_.data(), n, path_);
+    } catch (const std::exception& e) {
+      error_ = e.what();
+    }
   }
 
  protected:
@@ -91,6 +98,7 @@ class CrcFileBuffer : public std::streambuf {
   std::vector<char> block_;
   uLong crc_ = crc32(0L, Z_NULL, 0);
   uint64_t size_ = 0;
+  std::string error_;
 };
 
 void write_header(int fd, uint64_t size, uint32_t crc, const std::string& path) {
@@ -132,6 +140,7 @@ void write_checkpoint_file(const std::string& path,
       out.flush();
     }
     buffer.drain();
+    if (!buffer.error().empty()) throw std::runtime_error(buffer.error());
     write_header(fd, buffer.size(), buffer.crc(), tmp);
     if (::fsync(fd) != 0)
       throw std::runtime_error(
