@@ -1,10 +1,10 @@
 // Options of MAPPO and IPPO. Defaults follow the MAPPO code (marlbenchmark/on-policy,
 // config.py): rmappo with GRU 64, Adam 5e-4 (eps 1e-5), 15 PPO epochs, 1 mini-batch,
 // clip 0.2, entropy 0.01, clipped Huber value loss (delta 10), grad-norm clip 10,
-// GAE 0.95, gamma 0.99, ValueNorm on, input LayerNorm, orthogonal init. Two defaults
-// differ from it on purpose: recurrent training runs on whole episodes
-// (data_chunk_length 0; the reference cuts 10-step chunks) and the learning rate is
-// constant (the reference's use_linear_lr_decay is off too).
+// GAE 0.95, gamma 0.99, ValueNorm on, input LayerNorm, orthogonal init, constant
+// learning rate. One default differs: recurrent training runs on whole episodes
+// (data_chunk_length 0, back-propagation through the whole episode, which the toy
+// files were measured with); the reference cuts 10-step chunks, as the smacsim files do.
 #pragma once
 
 #include <cstdint>
