@@ -99,21 +99,46 @@ EpisodeTensors EpisodeBuffer::gather(const std::vector<int64_t>& slots) const {
   return out;
 }
 
+namespace {
+
+// Flat row indices (slot * rows_per_slot + t) of the rows t < length + extra.
+torch::Tensor used_rows(const torch::Tensor& length, int64_t rows_per_slot, int64_t extra) {
+  auto t = torch::arange(rows_per_slot, torch::kInt64).unsqueeze(0);
+  return (t < (length + extra).unsqueeze(1)).flatten().nonzero().squeeze(1);
+}
+
+// [slots, rows, ...] -> [slots * rows, ...] (a view: the slots are contiguous).
+torch::Tensor rows_view(const torch::Tensor& x, int64_t slots) {
+  auto sizes = x.sizes().vec();
+  sizes.erase(sizes.begin());
+  sizes[0] = -1;
+  return x.slice(0, 0, slots).view(sizes);
+}
+
+}  // namespace
+
 void EpisodeBuffer::save(torch::serialize::OutputArchive& archive) const {
   archive.write("size", torch::tensor(size_));
   archive.write("next", torch::tensor(next_));
-  archive.write("obs", obs_.slice(0, 0, size_));
-  archive.write("state", state_.slice(0, 0, size_));
-  archive.write("avail", avail_.slice(0, 0, size_));
-  archive.write("actions", actions_.slice(0, 0, size_));
-  archive.write("reward", reward_.slice(0, 0, size_));
-  archive.write("terminated", terminated_.slice(0, 0, size_));
-  archive.write("filled", filled_.slice(0, 0, size_));
-  archive.write("length", length_.slice(0, 0, size_));
+  archive.write("packed", torch::tensor(int64_t{1}));
+  auto length = length_.slice(0, 0, size_);
+  archive.write("length", length);
+  const int64_t t = shape_.max_steps;
+  auto observation_rows = used_rows(length, t + 1, 1), step_rows = used_rows(length, t, 0);
+  auto pack = [&](const char* key, const torch::Tensor& x, const torch::Tensor& rows) {
+    archive.write(key, rows_view(x, size_).index_select(0, rows));
+  };
+  pack("obs", obs_, observation_rows);
+  pack("state", state_, observation_rows);
+  pack("avail", avail_, observation_rows);
+  pack("actions", actions_, step_rows);
+  pack("reward", reward_, step_rows);
+  pack("terminated", terminated_, step_rows);
+  pack("filled", filled_, step_rows);
 }
 
 void EpisodeBuffer::load(torch::serialize::InputArchive& archive) {
-  torch::Tensor size, next;
+  torch::Tensor size, next, packed;
   archive.read("size", size);
   archive.read("next", next);
   size_ = size.item<int64_t>();
@@ -123,24 +148,55 @@ void EpisodeBuffer::load(torch::serialize::InputArchive& archive) {
         "the checkpoint's replay buffer holds {} episodes, more than this run's capacity of {}.",
         size_, capacity_));
   reserve(size_);
-  auto restore = [&](const char* key, torch::Tensor& dst) {
+  auto misfit = [&](const char* key, const torch::Tensor& src) {
+    return CheckpointError(fmt::format(
+        "the checkpoint's replay buffer field \"{}\" has shape {}, which does not fit this run.",
+        key, fmt::join(src.sizes(), "x")));
+  };
+  if (!archive.try_read("packed", packed)) {  // slots written whole (earlier builds)
+    auto restore = [&](const char* key, torch::Tensor& dst) {
+      torch::Tensor src;
+      archive.read(key, src);
+      if (src.sizes().size() != dst.sizes().size() || src.size(0) != size_ ||
+          src.sizes().slice(1) != dst.sizes().slice(1))
+        throw misfit(key, src);
+      dst.slice(0, 0, size_).copy_(src);
+    };
+    restore("obs", obs_);
+    restore("state", state_);
+    restore("avail", avail_);
+    restore("actions", actions_);
+    restore("reward", reward_);
+    restore("terminated", terminated_);
+    restore("filled", filled_);
+    restore("length", length_);
+    return;
+  }
+  torch::Tensor length;
+  archive.read("length", length);
+  const int64_t t = shape_.max_steps;
+  if (length.dim() != 1 || length.size(0) != size_ || length.scalar_type() != torch::kInt64 ||
+      (size_ > 0 && (length.min().item<int64_t>() < 0 || length.max().item<int64_t>() > t)))
+    throw misfit("length", length);
+  length_.slice(0, 0, size_).copy_(length);
+  auto observation_rows = used_rows(length, t + 1, 1), step_rows = used_rows(length, t, 0);
+  auto unpack = [&](const char* key, torch::Tensor& dst, const torch::Tensor& rows) {
     torch::Tensor src;
     archive.read(key, src);
-    if (src.sizes().size() != dst.sizes().size() || src.size(0) != size_ ||
-        src.sizes().slice(1) != dst.sizes().slice(1))
-      throw CheckpointError(fmt::format(
-          "the checkpoint's replay buffer field \"{}\" has shape {}, which does not fit this run.",
-          key, fmt::join(src.sizes(), "x")));
-    dst.slice(0, 0, size_).copy_(src);
+    auto view = rows_view(dst, size_);
+    if (src.dim() != view.dim() || src.size(0) != rows.size(0) ||
+        src.sizes().slice(1) != view.sizes().slice(1) || src.scalar_type() != dst.scalar_type())
+      throw misfit(key, src);
+    view.zero_();
+    view.index_copy_(0, rows, src);
   };
-  restore("obs", obs_);
-  restore("state", state_);
-  restore("avail", avail_);
-  restore("actions", actions_);
-  restore("reward", reward_);
-  restore("terminated", terminated_);
-  restore("filled", filled_);
-  restore("length", length_);
+  unpack("obs", obs_, observation_rows);
+  unpack("state", state_, observation_rows);
+  unpack("avail", avail_, observation_rows);
+  unpack("actions", actions_, step_rows);
+  unpack("reward", reward_, step_rows);
+  unpack("terminated", terminated_, step_rows);
+  unpack("filled", filled_, step_rows);
 }
 
 }  // namespace utopia::data

@@ -40,8 +40,11 @@ class EpisodeBuffer {
   // The given episodes (slots), cut to the longest of them.
   EpisodeTensors gather(const std::vector<int64_t>& slots) const;
 
-  // Writes the filled slots. LibTorch serialises a slice with its whole storage, so the
-  // file holds the allocated capacity (up to twice the filled part) until this copies.
+  // Writes the steps the filled slots hold, packed: rows t <= length of the per-observation
+  // fields and t < length of the per-step ones (episodes are stored padded to the limit,
+  // so on MMM2 this is several times smaller than the slots). Saving copies the packed
+  // rows once; loading scatters them back into zeroed slots. Checkpoints that hold the
+  // slots unpacked (earlier builds) load too.
   void save(torch::serialize::OutputArchive& archive) const;
   void load(torch::serialize::InputArchive& archive);
 
