@@ -89,3 +89,20 @@ TEST_CASE("the replay buffer's checkpoint holds only used steps and restores eve
   REQUIRE_THROWS_WITH(other.load(again),
                       Catch::Contains("\"obs\"") && Catch::Contains("does not fit"));
 }
+
+TEST_CASE("an empty replay buffer's checkpoint round-trips", "[data][checkpoint]") {
+  const data::EpisodeShape shape{2, 3, 4, 5, 20};
+  data::EpisodeBuffer empty(shape, 5);
+  torch::serialize::OutputArchive out;
+  empty.save(out);
+  std::ostringstream bytes;
+  out.save_to(bytes);
+  const std::string payload = bytes.str();
+  torch::serialize::InputArchive in;
+  in.load_from(payload.data(), payload.size());
+  data::EpisodeBuffer restored(shape, 5);
+  restored.load(in);
+  REQUIRE(restored.size() == 0);
+  restored.insert(make_batch(shape, {4}, 1.0f));
+  REQUIRE(restored.size() == 1);
+}

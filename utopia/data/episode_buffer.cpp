@@ -111,7 +111,7 @@ torch::Tensor used_rows(const torch::Tensor& length, int64_t rows_per_slot, int6
 torch::Tensor rows_view(const torch::Tensor& x, int64_t slots) {
   auto sizes = x.sizes().vec();
   sizes.erase(sizes.begin());
-  sizes[0] = -1;
+  sizes[0] = slots * x.size(1);  // explicit, not -1: an empty buffer has no elements
   return x.slice(0, 0, slots).view(sizes);
 }
 
