@@ -117,6 +117,13 @@ torch::Tensor rows_view(const torch::Tensor& x, int64_t slots) {
 
 }  // namespace
 
+std::vector<EpisodeBuffer::Field> EpisodeBuffer::fields() const {
+  return {{"obs", obs_, true},        {"state", state_, true},
+          {"avail", avail_, true},    {"actions", actions_, false},
+          {"reward", reward_, false}, {"terminated", terminated_, false},
+          {"filled", filled_, false}};
+}
+
 void EpisodeBuffer::save(torch::serialize::OutputArchive& archive) const {
   archive.write("size", torch::tensor(size_));
   archive.write("next", torch::tensor(next_));
@@ -125,16 +132,9 @@ void EpisodeBuffer::save(torch::serialize::OutputArchive& archive) const {
   archive.write("length", length);
   const int64_t t = shape_.max_steps;
   auto observation_rows = used_rows(length, t + 1, 1), step_rows = used_rows(length, t, 0);
-  auto pack = [&](const char* key, const torch::Tensor& x, const torch::Tensor& rows) {
-    archive.write(key, rows_view(x, size_).index_select(0, rows));
-  };
-  pack("obs", obs_, observation_rows);
-  pack("state", state_, observation_rows);
-  pack("avail", avail_, observation_rows);
-  pack("actions", actions_, step_rows);
-  pack("reward", reward_, step_rows);
-  pack("terminated", terminated_, step_rows);
-  pack("filled", filled_, step_rows);
+  for (const Field& f : fields())
+    archive.write(f.key, rows_view(f.tensor, size_)
+                             .index_select(0, f.per_observation ? observation_rows : step_rows));
 }
 
 void EpisodeBuffer::load(torch::serialize::InputArchive& archive) {
@@ -153,25 +153,7 @@ void EpisodeBuffer::load(torch::serialize::InputArchive& archive) {
         "the checkpoint's replay buffer field \"{}\" has shape {}, which does not fit this run.",
         key, fmt::join(src.sizes(), "x")));
   };
-  if (!archive.try_read("packed", packed)) {  // slots written whole (earlier builds)
-    auto restore = [&](const char* key, torch::Tensor& dst) {
-      torch::Tensor src;
-      archive.read(key, src);
-      if (src.sizes().size() != dst.sizes().size() || src.size(0) != size_ ||
-          src.sizes().slice(1) != dst.sizes().slice(1))
-        throw misfit(key, src);
-      dst.slice(0, 0, size_).copy_(src);
-    };
-    restore("obs", obs_);
-    restore("state", state_);
-    restore("avail", avail_);
-    restore("actions", actions_);
-    restore("reward", reward_);
-    restore("terminated", terminated_);
-    restore("filled", filled_);
-    restore("length", length_);
-    return;
-  }
+  const bool whole_slots = !archive.try_read("packed", packed);  // earlier builds
   torch::Tensor length;
   archive.read("length", length);
   const int64_t t = shape_.max_steps;
@@ -180,23 +162,23 @@ void EpisodeBuffer::load(torch::serialize::InputArchive& archive) {
     throw misfit("length", length);
   length_.slice(0, 0, size_).copy_(length);
   auto observation_rows = used_rows(length, t + 1, 1), step_rows = used_rows(length, t, 0);
-  auto unpack = [&](const char* key, torch::Tensor& dst, const torch::Tensor& rows) {
+  for (const Field& f : fields()) {
     torch::Tensor src;
-    archive.read(key, src);
-    auto view = rows_view(dst, size_);
+    archive.read(f.key, src);
+    if (whole_slots) {
+      auto slots = f.tensor.slice(0, 0, size_);
+      if (src.sizes() != slots.sizes()) throw misfit(f.key, src);
+      slots.copy_(src);
+      continue;
+    }
+    const auto& rows = f.per_observation ? observation_rows : step_rows;
+    auto view = rows_view(f.tensor, size_);
     if (src.dim() != view.dim() || src.size(0) != rows.size(0) ||
-        src.sizes().slice(1) != view.sizes().slice(1) || src.scalar_type() != dst.scalar_type())
-      throw misfit(key, src);
+        src.sizes().slice(1) != view.sizes().slice(1) || src.scalar_type() != view.scalar_type())
+      throw misfit(f.key, src);
     view.zero_();
     view.index_copy_(0, rows, src);
-  };
-  unpack("obs", obs_, observation_rows);
-  unpack("state", state_, observation_rows);
-  unpack("avail", avail_, observation_rows);
-  unpack("actions", actions_, step_rows);
-  unpack("reward", reward_, step_rows);
-  unpack("terminated", terminated_, step_rows);
-  unpack("filled", filled_, step_rows);
+  }
 }
 
 }  // namespace utopia::data

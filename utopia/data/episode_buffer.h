@@ -50,6 +50,14 @@ class EpisodeBuffer {
 
  private:
   void reserve(int64_t episodes);
+  // The stored tensors by checkpoint key (handles sharing the buffer's storage); per
+  // observation fields have max_steps + 1 rows per slot, the others max_steps.
+  struct Field {
+    const char* key;
+    torch::Tensor tensor;
+    bool per_observation;
+  };
+  std::vector<Field> fields() const;
 
   EpisodeShape shape_;
   int64_t capacity_;
