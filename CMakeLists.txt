@@ -49,6 +49,9 @@ target_link_libraries(utopia_envs PUBLIC utopia_core Eigen3::Eigen)
 # Lets experiment files start `python3 -m utopia_env ...` without installing the package.
 target_compile_definitions(utopia_envs PRIVATE UTOPIA_PYTHON_DIR="${CMAKE_SOURCE_DIR}/python")
 utopia_warnings(utopia_envs)
+# The simulators never read errno: without it std::sqrt is one instruction, with no
+# library-call branch (results are the same, IEEE sqrt either way).
+target_compile_options(utopia_envs PRIVATE -fno-math-errno)
 
 add_library(utopia_modules STATIC
   modules/recurrent_agent.cpp

@@ -169,7 +169,6 @@ bool Smacsim::pathable(float x, float y) const {
 
 void Smacsim::spawn() {
   units_.clear();
-  std::uniform_real_distribution<float> jitter(-options_.spawn_jitter, options_.spawn_jitter);
   auto place_group = [&](const std::vector<SpawnGroup>& groups, bool ally) {
     // All groups at one point share one square grid (SC2 packs units around the point).
     std::vector<std::pair<float, float>> points;
@@ -205,7 +204,10 @@ void Smacsim::spawn() {
         const UnitStats& s = stats_of(roster[static_cast<size_t>(k)]);
         float x = px + slots[static_cast<size_t>(k)].first * (ally ? -1.0f : 1.0f);
         float y = py + slots[static_cast<size_t>(k)].second;
-        if (options_.spawn_jitter > 0) x += jitter(rng_), y += jitter(rng_);
+        if (options_.spawn_jitter > 0) {
+          x += rng_.uniform(-options_.spawn_jitter, options_.spawn_jitter);
+          y += rng_.uniform(-options_.spawn_jitter, options_.spawn_jitter);
+        }
         if (!s.is_air && !pathable(x, y)) {  // pull onto the nearest pathable cell
           float best = 1e9f, bx = px, by = py;
           for (int cx = 0; cx < kMapSize; ++cx)
@@ -360,8 +362,9 @@ void Smacsim::move_towards(int i, float gx, float gy, float stop_distance) {
   float step = u.stats->speed * kLoopSeconds;
   float travel = std::min(step, d - stop_distance);
   if (travel <= 1e-6f || d <= 1e-6f) return;
-  move_x_[static_cast<size_t>(i)] = dx / d * travel;
-  move_y_[static_cast<size_t>(i)] = dy / d * travel;
+  const float scale = travel / d;  // one division: this runs for every moving unit every loop
+  move_x_[static_cast<size_t>(i)] = dx * scale;
+  move_y_[static_cast<size_t>(i)] = dy * scale;
 }
 
 void Smacsim::fire(int i, int target) {
@@ -399,8 +402,7 @@ void Smacsim::fire(int i, int target) {
   }
   u.cooldown = s.cooldown_loops;
   if (options_.cooldown_jitter_loops > 0)  // SC2's random delay: -1/16 s to +jitter/16 s
-    u.cooldown += std::uniform_real_distribution<float>(
-        -1.0f, static_cast<float>(options_.cooldown_jitter_loops))(rng_);
+    u.cooldown += rng_.uniform(-1.0f, static_cast<float>(options_.cooldown_jitter_loops));
 }
 
 void Smacsim::deal_damage(int target, float amount, int hits, int attacker) {
@@ -539,9 +541,10 @@ void Smacsim::choose_enemy_target(int i) {
   for (int k = 0; k < n_agents_; ++k) {
     const Unit& v = units_[static_cast<size_t>(k)];
     if (!v.alive || !can_hit(u, v)) continue;
+    // Most loops find no ally in reach: rule them out without the square root.
+    if (!global && !within(u, v, scan) && !(u.last_attacker == k && within(u, v, u.stats->sight)))
+      continue;
     float g = gap(u, v);
-    bool attacked_by = u.last_attacker == k;
-    if (!global && g > scan && !(attacked_by && g <= u.stats->sight)) continue;
     bool combat = !v.stats->heals;  // SC2 target priority: combat units before medivacs
     if (best < 0 || (combat && !best_is_combat) || (combat == best_is_combat && g < best_gap))
       best = k, best_gap = g, best_is_combat = combat;
@@ -580,25 +583,19 @@ void Smacsim::separate() {
   }
 }
 
-void Smacsim::regenerate() {
-  for (Unit& u : units_) {
-    if (!u.alive) continue;
-    u.cooldown = std::max(0.0f, u.cooldown - 1.0f);
-    u.loops_since_damage += 1.0f;
-    const UnitStats& s = *u.stats;
-    if (s.shield > 0 && u.loops_since_damage >= kShieldRegenDelaySeconds * kLoopsPerSecond)
-      u.shield = std::min(s.shield, u.shield + kShieldRegenPerSecond * kLoopSeconds);
-    if (s.hp_regen > 0) u.health = std::min(s.health, u.health + s.hp_regen * kLoopSeconds);
-    if (s.heals) u.energy = std::min(kMaxEnergy, u.energy + kEnergyRegenPerSecond * kLoopSeconds);
-  }
+void Smacsim::regenerate(Unit& u) {
+  u.cooldown = std::max(0.0f, u.cooldown - 1.0f);
+  u.loops_since_damage += 1.0f;
+  const UnitStats& s = *u.stats;
+  if (s.shield > 0 && u.loops_since_damage >= kShieldRegenDelaySeconds * kLoopsPerSecond)
+    u.shield = std::min(s.shield, u.shield + kShieldRegenPerSecond * kLoopSeconds);
+  if (s.hp_regen > 0) u.health = std::min(s.health, u.health + s.hp_regen * kLoopSeconds);
+  if (s.heals) u.energy = std::min(kMaxEnergy, u.energy + kEnergyRegenPerSecond * kLoopSeconds);
 }
 
 void Smacsim::run_loop() {
   const int n = static_cast<int>(units_.size());
-  hits_.clear();
-  std::fill(move_x_.begin(), move_x_.end(), 0.0f);
-  std::fill(move_y_.begin(), move_y_.end(), 0.0f);
-  std::fill(moved_.begin(), moved_.end(), uint8_t{0});
+  hits_.clear();  // move_x_, move_y_ are zero here: the move pass below clears them
   for (int i = n_agents_; i < n; ++i)
     if (units_[static_cast<size_t>(i)].alive) enemy_ai(i);
   // Decisions see the positions at the start of the loop; then everything lands at once.
@@ -606,8 +603,9 @@ void Smacsim::run_loop() {
     if (units_[static_cast<size_t>(i)].alive) act(i);
   for (int i = 0; i < n; ++i) {
     float mx = move_x_[static_cast<size_t>(i)], my = move_y_[static_cast<size_t>(i)];
-    if (mx == 0.0f && my == 0.0f) continue;
-    moved_[static_cast<size_t>(i)] = 1;
+    moved_[static_cast<size_t>(i)] = mx != 0.0f || my != 0.0f;
+    if (!moved_[static_cast<size_t>(i)]) continue;
+    move_x_[static_cast<size_t>(i)] = move_y_[static_cast<size_t>(i)] = 0.0f;
     Unit& u = units_[static_cast<size_t>(i)];
     if (u.stats->is_air) {
       u.x = std::clamp(u.x + mx, 0.0f, kMapSize - 1e-3f);
@@ -621,16 +619,20 @@ void Smacsim::run_loop() {
     }
   }
   for (const Hit& h : hits_) deal_damage(h.target, h.per_hit, h.hits, h.attacker);
-  for (Unit& u : units_)
-    if (u.alive && u.health <= 0) {
+  // Deaths and regeneration in one pass: separation reads neither health nor cooldowns.
+  for (Unit& u : units_) {
+    if (!u.alive) continue;
+    if (u.health <= 0) {
       u.alive = false;
       u.health = 0;
       u.shield = 0;
       u.order = Unit::kIdle;
       u.target = -1;
+      continue;
     }
+    regenerate(u);
+  }
   separate();
-  regenerate();
 }
 
 bool Smacsim::only_medivacs_left(bool ally) const {

@@ -19,12 +19,12 @@
 #pragma once
 
 #include <array>
-#include <random>
 #include <string>
 #include <vector>
 
 #include "envs/env.h"
 #include "envs/smacsim/maps.h"
+#include "utopia/core/rng.h"
 
 namespace utopia {
 class ConfigReader;
@@ -128,7 +128,7 @@ class Smacsim final : public Env {
   void deal_damage(int target, float amount_per_hit, int hits, int attacker);
   void move_towards(int i, float gx, float gy, float stop_distance);
   void separate();
-  void regenerate();
+  void regenerate(Unit& u);  // one loop of cooldown, shield, health and energy
   bool can_move(const Unit& u, int direction) const;
   float gap(const Unit& a, const Unit& b) const;
   bool within(const Unit& a, const Unit& b, float reach) const;
@@ -167,7 +167,7 @@ class Smacsim final : public Env {
   mutable bool avail_dirty_ = true;
   int t_ = 0;
   bool ended_ = false;
-  std::mt19937_64 rng_;
+  SplitMix64Stream rng_;
 };
 
 }  // namespace utopia::envs::smacsim
