@@ -86,6 +86,9 @@ Smacsim::Smacsim(SmacsimOptions options) : options_(std::move(options)) {
   max_reward_ = n_enemies_ * options_.reward_death_value + options_.reward_win;
   for (const auto& g : map_->enemies)
     max_reward_ += g.count * (stats_of(g.type).health + stats_of(g.type).shield);
+  for (const auto* side : {&map_->allies, &map_->enemies})
+    for (const auto& g : *side)
+      largest_contact_ = std::max(largest_contact_, 2 * stats_of(g.type).radius);
   build_spec();
   reset(0);
 }
@@ -561,6 +564,8 @@ void Smacsim::separate() {
     const bool a_moved = moved_[static_cast<size_t>(i)] != 0;
     for (int j = i + 1; j < n; ++j) {
       Unit& b = units_[static_cast<size_t>(j)];
+      // Most pairs are far apart along x: reject them before reading anything else.
+      if (std::abs(b.x - a.x) >= largest_contact_) continue;
       if (!b.alive || (!a_moved && !moved_[static_cast<size_t>(j)]) ||
           a.stats->is_air != b.stats->is_air)
         continue;

@@ -147,6 +147,7 @@ class Smacsim final : public Env {
   bool ally_shields_ = false, enemy_shields_ = false;
   bool mmm_rules_ = false;  // SMAC's medivac win/loss rules on MMM maps
   double max_reward_ = 0;
+  float largest_contact_ = 0;  // the largest radius sum of two units on the map
 
   std::vector<Unit> units_;
   std::vector<Unit> spawn_template_;  // the units at the start of an episode
