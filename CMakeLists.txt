@@ -11,6 +11,10 @@ endif()
 
 option(UTOPIA_BUILD_TESTS "Build the Catch2 test suite" ON)
 option(UTOPIA_USE_PCH "Precompile <torch/torch.h> for the LibTorch-heavy targets" ON)
+# The simulators' instruction set: x86-64-v2 (SSE4.2, every x86-64 CPU since 2009) lets
+# the compiler turn the per-loop selects into blends (smacsim 3m: +11% env steps/s, the
+# same numbers to the last bit: no FMA). Set to "" for older CPUs.
+set(UTOPIA_ENVS_ARCH "x86-64-v2" CACHE STRING "-march for the env simulators (empty: the compiler's default)")
 
 include(cmake/Ccache.cmake)
 include(cmake/Dependencies.cmake)
@@ -52,6 +56,17 @@ utopia_warnings(utopia_envs)
 # The simulators never read errno: without it std::sqrt is one instruction, with no
 # library-call branch (results are the same, IEEE sqrt either way).
 target_compile_options(utopia_envs PRIVATE -fno-math-errno)
+if(UTOPIA_ENVS_ARCH)
+  # Only where both the compiler and this machine's CPU have it (we build where we run).
+  include(CheckCXXSourceRuns)
+  set(CMAKE_REQUIRED_FLAGS "-march=${UTOPIA_ENVS_ARCH}")
+  check_cxx_source_runs("int main() { __builtin_cpu_init(); return __builtin_cpu_supports(\"sse4.2\") && __builtin_cpu_supports(\"popcnt\") ? 0 : 1; }"
+                        UTOPIA_ENVS_ARCH_SUPPORTED)
+  unset(CMAKE_REQUIRED_FLAGS)
+  if(UTOPIA_ENVS_ARCH_SUPPORTED)
+    target_compile_options(utopia_envs PRIVATE "-march=${UTOPIA_ENVS_ARCH}")
+  endif()
+endif()
 
 add_library(utopia_modules STATIC
   modules/recurrent_agent.cpp

@@ -70,6 +70,10 @@ SmacsimOptions parse_smacsim_options(ConfigReader& c) {
 Smacsim::Smacsim(SmacsimOptions options) : options_(std::move(options)) {
   map_ = &map_by_name(options_.map);
   pathing_ = pathing_grid(*map_);
+  for (int x = 0; x < kMapSize; ++x)
+    for (int y = 0; y < kMapSize; ++y)
+      padded_pathing_[static_cast<size_t>((x + kBorder) * kPaddedSize + y + kBorder)] =
+          pathing_[static_cast<size_t>(x * kMapSize + y)];
   n_agents_ = map_->n_agents();
   n_enemies_ = map_->n_enemies();
   n_actions_ = kActionsNoAttack + n_enemies_;
@@ -166,8 +170,9 @@ void Smacsim::build_spec() {
 }
 
 bool Smacsim::pathable(float x, float y) const {
-  if (!(x >= 0 && y >= 0 && x < kMapSize && y < kMapSize)) return false;
-  return pathing_[static_cast<size_t>(static_cast<int>(x) * kMapSize + static_cast<int>(y))];
+  const float limit = static_cast<float>(kMapSize + kBorder);
+  if (!(x >= -kBorder && y >= -kBorder && x < limit && y < limit)) return false;
+  return pathable_near(x, y);  // the same cells as the loops' tests, to the last bit
 }
 
 void Smacsim::spawn() {
@@ -318,7 +323,7 @@ bool Smacsim::can_move(const Unit& u, int direction) const {
   if (direction == kEast) x += m;
   if (direction == kWest) x -= m;
   if (u.stats->is_air) return x >= 0 && y >= 0 && x < kMapSize && y < kMapSize;
-  return pathable(x, y);
+  return pathable_near(x, y);
 }
 
 void Smacsim::update_avail() const {
@@ -582,8 +587,8 @@ void Smacsim::separate() {
       float share_b = b_moves ? (a_moves ? 0.5f : 1.0f) : 0.0f;
       float ax = a.x - nx * overlap * share_a, ay = a.y - ny * overlap * share_a;
       float bx = b.x + nx * overlap * share_b, by = b.y + ny * overlap * share_b;
-      if (share_a > 0 && (a.stats->is_air || pathable(ax, ay))) a.x = ax, a.y = ay;
-      if (share_b > 0 && (b.stats->is_air || pathable(bx, by))) b.x = bx, b.y = by;
+      if (share_a > 0 && (a.stats->is_air || pathable_near(ax, ay))) a.x = ax, a.y = ay;
+      if (share_b > 0 && (b.stats->is_air || pathable_near(bx, by))) b.x = bx, b.y = by;
     }
   }
 }
@@ -615,11 +620,11 @@ void Smacsim::run_loop() {
     if (u.stats->is_air) {
       u.x = std::clamp(u.x + mx, 0.0f, kMapSize - 1e-3f);
       u.y = std::clamp(u.y + my, 0.0f, kMapSize - 1e-3f);
-    } else if (pathable(u.x + mx, u.y + my)) {
+    } else if (pathable_near(u.x + mx, u.y + my)) {
       u.x += mx, u.y += my;
-    } else if (pathable(u.x + mx, u.y)) {
+    } else if (pathable_near(u.x + mx, u.y)) {
       u.x += mx;
-    } else if (pathable(u.x, u.y + my)) {
+    } else if (pathable_near(u.x, u.y + my)) {
       u.y += my;
     }
   }

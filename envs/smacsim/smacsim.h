@@ -141,6 +141,16 @@ class Smacsim final : public Env {
   const MapInfo* map_;
   EnvSpec spec_;
   std::array<bool, kMapSize * kMapSize> pathing_{};
+  // The grid again inside a blocked border of kBorder cells, index
+  // [(x + kBorder) * kPaddedSize + y + kBorder]: every point a move (0.2) or a push (at
+  // most a radius sum, 2) can reach from a unit on the map lies inside it, so the
+  // per-loop tests need no bounds checks.
+  static constexpr int kBorder = 4, kPaddedSize = kMapSize + 2 * kBorder;
+  std::array<bool, kPaddedSize * kPaddedSize> padded_pathing_{};
+  bool pathable_near(float x, float y) const {
+    return padded_pathing_[static_cast<size_t>(static_cast<int>(x + kBorder) * kPaddedSize +
+                                               static_cast<int>(y + kBorder))];
+  }
   int n_agents_ = 0, n_enemies_ = 0, n_actions_ = 0;
   int enemy_feats_ = 0, ally_feats_ = 0, own_feats_ = 0;
   int episode_limit_ = 0;
