@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Benchmark (on demand): scripted policies against smacsim's built-in AI, EPISODES
-# (default 200) greedy episodes per map: heuristic (reads observations, acts through
-# SMAC's actions), heuristic_ai (SMAC's env-side scripted agents), random.
+# (default 200) greedy episodes per map: heuristic (SMAC's heuristic_ai: the env's
+# scripted agents, SC2 attack orders), heuristic_obs (the heuristic algorithm reading
+# observations and acting through SMAC's actions), random.
 #   experiments/bench_smacsim_scripted.sh [UTOPIA_BINARY] [OUT_DIR]
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
@@ -14,7 +15,7 @@ for kv in ${SETS:-}; do extra+=(--set "$kv"); done
 rm -rf "$out"
 printf '%-12s %-13s %-9s %-14s\n' map policy win_rate return_mean
 for map in $maps; do
-  for policy in heuristic heuristic_ai random; do
+  for policy in heuristic heuristic_obs random; do
     dir=$out/$map/$policy
     "$utopia" run "$here/smacsim_$policy.json" --set env.map="$map" --set eval.episodes="$episodes" \
       ${extra[@]+"${extra[@]}"} --out "$dir" --quiet > /dev/null

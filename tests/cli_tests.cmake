@@ -30,6 +30,19 @@ add_test(NAME cli.sigterm_resume
                  ${EXPERIMENTS}/mmdp_qmix.json ${CLI_WORK}/sigterm)
 set_tests_properties(cli.run_eval_resume cli.sigterm_resume PROPERTIES TIMEOUT 300)
 
+# smacsim against its built-in AI, 40 greedy episodes each: SMAC's focus-fire heuristic
+# wins most battles on 3m and 8m and loses corridor; random loses.
+foreach(case "3m;0\\.[5-9][0-9]|1\\.00" "8m;0\\.[5-9][0-9]|1\\.00" "corridor;0\\.[01][0-9]")
+  list(GET case 0 map)
+  list(GET case 1 rate)
+  utopia_cli_test(smacsim_heuristic_${map} 0 "eval win rate +(${rate})\n"
+                  ${UTOPIA_BIN} run ${EXPERIMENTS}/smacsim_heuristic.json --set env.map=${map}
+                  --set eval.episodes=40 --out ${CLI_WORK}/heuristic_${map} --quiet)
+endforeach()
+utopia_cli_test(smacsim_random_3m 0 "eval win rate +0\\.0[0-4]\n"
+                ${UTOPIA_BIN} run ${EXPERIMENTS}/smacsim_random.json --set eval.episodes=40
+                --out ${CLI_WORK}/random_3m --quiet)
+
 # smacsim tools: env throughput as JSON, and an episode rendered to SVG.
 utopia_cli_test(envbench_json 0 "\"agent_steps_per_s\":[0-9.e+]+.*\"env_steps_per_s\":[0-9.e+]+"
                 ${UTOPIA_BIN} envbench --env smacsim --map 3m --steps 2000 --json)
@@ -37,6 +50,10 @@ utopia_cli_test(envbench_bad_map 2 "error: config key \"env.map\" has an unknown
                 ${UTOPIA_BIN} envbench --map 3mm --steps 10)
 utopia_cli_test(render_svg 0 "wrote .*render_3m.svg: [0-9]+ steps"
                 ${UTOPIA_BIN} render --map 3m --policy heuristic --out ${CLI_WORK}/render_3m.svg)
+utopia_cli_test(render_heuristic_obs 0 "wrote .*render_obs.svg: [0-9]+ steps"
+                ${UTOPIA_BIN} render --map 8m --policy heuristic_obs --out ${CLI_WORK}/render_obs.svg)
+utopia_cli_test(render_unknown_policy 2 "--policy \"nope\": expected heuristic, heuristic_obs, random or a run directory"
+                ${UTOPIA_BIN} render --policy nope --out ${CLI_WORK}/x.svg)
 utopia_cli_test(render_not_smacsim 2 "error: utopia render draws smacsim episodes only"
                 ${UTOPIA_BIN} render --policy ${CLI_WORK}/run_eval_resume --out ${CLI_WORK}/x.svg)
 set_tests_properties(cli.render_not_smacsim PROPERTIES DEPENDS cli.run_eval_resume)

@@ -262,12 +262,23 @@ int cmd_render(const std::string& map, const std::string& policy, const std::str
   options.still_frame = still_frame;
   std::unique_ptr<algos::Algorithm> algorithm;
   envs::EnvMaker maker;
-  if (policy == "heuristic" || policy == "random") {
-    json input = {{"env", {{"name", "smacsim"}, {"map", map}}}, {"algo", {{"name", policy}}}};
+  if (policy == "heuristic" || policy == "heuristic_obs" || policy == "random") {
+    // As the shipped files: "heuristic" is SMAC's heuristic_ai (the env's orders),
+    // "heuristic_obs" the heuristic algorithm acting through SMAC's actions.
+    json env = {{"name", "smacsim"}, {"map", map}};
+    json algo = {{"name", policy == "random" ? "random" : "heuristic"}};
+    if (policy == "heuristic") env["heuristic_ai"] = true;
+    if (policy == "heuristic_obs") algo["search"] = "east";
+    json input = {{"env", env}, {"algo", algo}};
     runner::Experiment x = runner::parse_experiment(input, "render");
     maker = x.make_env;
     algorithm = x.make_algorithm(maker()->spec(), seed);
   } else {  // a run directory: its env (map included) and its latest checkpoint
+    if (!fs::is_directory(policy))
+      throw UserError(
+          fmt::format("--policy \"{}\": expected heuristic, heuristic_obs, random or a "
+                      "run directory.",
+                      policy));
     runner::Experiment x = experiment_of_run(policy);
     if (x.env_name != "smacsim") throw UserError("utopia render draws smacsim episodes only.");
     maker = x.make_env;
@@ -359,7 +370,9 @@ int main(int argc, char** argv) {
   CLI::App* render = app.add_subcommand("render", "one smacsim episode as an animated SVG");
   render->add_option("--map", render_map, "map (ignored for a run directory: its own)")
       ->capture_default_str();
-  render->add_option("--policy", render_policy, "heuristic, random, or a run directory")
+  render
+      ->add_option("--policy", render_policy,
+                   "heuristic (SMAC's heuristic_ai), heuristic_obs, random, or a run directory")
       ->capture_default_str();
   render->add_option("--out", render_out, "output file (.svg)")->required();
   render->add_option("--seed", render_seed, "episode seed")->capture_default_str();
