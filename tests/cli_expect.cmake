@@ -1,5 +1,10 @@
 # Runs a command and checks its exit code and output:
-#   cmake -DCOMMAND="a;b;c" -DEXPECT_CODE=2 -DEXPECT_OUTPUT=regex [-DWORKDIR=dir] -P cli_expect.cmake
+#   cmake -DCOMMAND="a;b;c" -DEXPECT_CODE=2 -DEXPECT_OUTPUT=regex [-DWORKDIR=dir]
+#         [-DFRESH_DIR=dir] -P cli_expect.cmake
+# FRESH_DIR is removed first (a run's --out directory, so the test can run again).
+if(FRESH_DIR)
+  file(REMOVE_RECURSE "${FRESH_DIR}")
+endif()
 if(WORKDIR)
   file(MAKE_DIRECTORY "${WORKDIR}")
   set(dir_arg WORKING_DIRECTORY "${WORKDIR}")

@@ -8,6 +8,13 @@ function(utopia_cli_test name code regex)
            COMMAND ${CMAKE_COMMAND} "-DCOMMAND=${ARGN}" -DEXPECT_CODE=${code}
                    "-DEXPECT_OUTPUT=${regex}" -DWORKDIR=${CLI_WORK} -P ${CMAKE_CURRENT_SOURCE_DIR}/cli_expect.cmake)
 endfunction()
+# The same for a command whose --out directory `fresh_dir` must not exist yet.
+function(utopia_cli_test_fresh name code regex fresh_dir)
+  add_test(NAME cli.${name}
+           COMMAND ${CMAKE_COMMAND} "-DCOMMAND=${ARGN}" -DEXPECT_CODE=${code}
+                   "-DEXPECT_OUTPUT=${regex}" -DWORKDIR=${CLI_WORK} -DFRESH_DIR=${fresh_dir}
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/cli_expect.cmake)
+endfunction()
 
 utopia_cli_test(list 0 "mmdp.*tiger_trap.*distractors.*qmix.*quickstart.json" ${UTOPIA_BIN} list)
 utopia_cli_test(no_subcommand 2 "" ${UTOPIA_BIN})
@@ -35,13 +42,14 @@ set_tests_properties(cli.run_eval_resume cli.sigterm_resume PROPERTIES TIMEOUT 3
 foreach(case "3m;0\\.[5-9][0-9]|1\\.00" "8m;0\\.[5-9][0-9]|1\\.00" "corridor;0\\.[01][0-9]")
   list(GET case 0 map)
   list(GET case 1 rate)
-  utopia_cli_test(smacsim_heuristic_${map} 0 "eval win rate +(${rate})\n"
-                  ${UTOPIA_BIN} run ${EXPERIMENTS}/smacsim_heuristic.json --set env.map=${map}
-                  --set eval.episodes=40 --out ${CLI_WORK}/heuristic_${map} --quiet)
+  utopia_cli_test_fresh(smacsim_heuristic_${map} 0 "eval win rate +(${rate})\n"
+                        ${CLI_WORK}/heuristic_${map}
+                        ${UTOPIA_BIN} run ${EXPERIMENTS}/smacsim_heuristic.json --set env.map=${map}
+                        --set eval.episodes=40 --out ${CLI_WORK}/heuristic_${map} --quiet)
 endforeach()
-utopia_cli_test(smacsim_random_3m 0 "eval win rate +0\\.0[0-4]\n"
-                ${UTOPIA_BIN} run ${EXPERIMENTS}/smacsim_random.json --set eval.episodes=40
-                --out ${CLI_WORK}/random_3m --quiet)
+utopia_cli_test_fresh(smacsim_random_3m 0 "eval win rate +0\\.0[0-4]\n" ${CLI_WORK}/random_3m
+                      ${UTOPIA_BIN} run ${EXPERIMENTS}/smacsim_random.json --set eval.episodes=40
+                      --out ${CLI_WORK}/random_3m --quiet)
 
 # smacsim tools: env throughput as JSON, and an episode rendered to SVG.
 utopia_cli_test(envbench_json 0 "\"agent_steps_per_s\":[0-9.e+]+.*\"env_steps_per_s\":[0-9.e+]+"
