@@ -17,7 +17,7 @@ TEST_CASE("SplitMix64Stream gives the reference SplitMix64 sequence", "[rng]") {
   CHECK(stream() == 0xe220a8397b1dcdafull);
 }
 
-TEST_CASE("SplitMix64Stream::uniform maps the top 24 bits onto [lo, hi)", "[rng]") {
+TEST_CASE("SplitMix64Stream::uniform maps the top 24 bits onto lo up to hi", "[rng]") {
   // 0xe220a8... >> 40 = 0xe220a8 = 14819496; / 2^24 = 0.883298...; -1 + 3 * that.
   SplitMix64Stream stream(0);
   CHECK(stream.uniform(-1.0f, 2.0f) == Approx(-1.0 + 3.0 * 14819496.0 / 16777216.0).epsilon(1e-7));
