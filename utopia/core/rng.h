@@ -40,7 +40,8 @@ class SplitMix64Stream {
     state_ += 0x9E3779B97F4A7C15ull;  // splitmix64 adds the same step before mixing
     return splitmix64(x);
   }
-  // Uniform in [lo, hi), from the top 24 bits (a float's whole mantissa).
+  // Uniform over [lo, hi) from the top 24 bits (a float's whole mantissa); the final
+  // rounding can give hi itself for some ranges.
   float uniform(float lo, float hi) {
     const float unit = static_cast<float>((*this)() >> 40) * (1.0f / 16777216.0f);
     return lo + (hi - lo) * unit;
