@@ -263,14 +263,10 @@ int cmd_render(const std::string& map, const std::string& policy, const std::str
   std::unique_ptr<algos::Algorithm> algorithm;
   envs::EnvMaker maker;
   if (policy == "heuristic" || policy == "heuristic_obs" || policy == "random") {
-    // As the shipped files: "heuristic" is SMAC's heuristic_ai (the env's orders),
-    // "heuristic_obs" the heuristic algorithm acting through SMAC's actions.
-    json env = {{"name", "smacsim"}, {"map", map}};
-    json algo = {{"name", policy == "random" ? "random" : "heuristic"}};
-    if (policy == "heuristic") env["heuristic_ai"] = true;
-    if (policy == "heuristic_obs") algo["search"] = "east";
-    json input = {{"env", env}, {"algo", algo}};
-    runner::Experiment x = runner::parse_experiment(input, "render");
+    // Exactly what the shipped file of that name plays, on the given map.
+    const fs::path file =
+        fs::path(UTOPIA_SOURCE_DIR) / "experiments" / ("smacsim_" + policy + ".json");
+    runner::Experiment x = runner::load_experiment(file.string(), {"env.map=" + map}, seed);
     maker = x.make_env;
     algorithm = x.make_algorithm(maker()->spec(), seed);
   } else {  // a run directory: its env (map included) and its latest checkpoint
