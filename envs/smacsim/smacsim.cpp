@@ -245,7 +245,6 @@ void Smacsim::spawn() {
         u.order = Unit::kIdle;
         u.target = -1;
         u.last_attacker = -1;
-        u.regenerates = s.shield > 0 || s.hp_regen > 0 || s.heals;
         units_.push_back(u);
       }
     }
@@ -595,6 +594,8 @@ void Smacsim::separate() {
 }
 
 void Smacsim::regenerate(Unit& u) {
+  u.cooldown = std::max(0.0f, u.cooldown - 1.0f);
+  u.loops_since_damage += 1.0f;
   const UnitStats& s = *u.stats;
   if (s.shield > 0 && u.loops_since_damage >= kShieldRegenDelaySeconds * kLoopsPerSecond)
     u.shield = std::min(s.shield, u.shield + kShieldRegenPerSecond * kLoopSeconds);
@@ -639,9 +640,7 @@ void Smacsim::run_loop() {
       u.target = -1;
       continue;
     }
-    u.cooldown = std::max(0.0f, u.cooldown - 1.0f);
-    u.loops_since_damage += 1.0f;
-    if (u.regenerates) regenerate(u);
+    regenerate(u);
   }
   separate();
 }

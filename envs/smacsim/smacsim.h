@@ -86,7 +86,6 @@ struct Unit {
   int target;  // index into units(), -1 for none
   float goal_x, goal_y;
   int last_attacker;
-  bool regenerates;  // shield, health or energy: its type regenerates something
 };
 
 class Smacsim final : public Env {
@@ -129,7 +128,7 @@ class Smacsim final : public Env {
   void deal_damage(int target, float amount_per_hit, int hits, int attacker);
   void move_towards(int i, float gx, float gy, float stop_distance);
   void separate();
-  void regenerate(Unit& u);  // one loop of shield, health and energy
+  void regenerate(Unit& u);  // one loop of cooldown, shield, health and energy
   bool can_move(const Unit& u, int direction) const;
   float gap(const Unit& a, const Unit& b) const;
   bool within(const Unit& a, const Unit& b, float reach) const;
