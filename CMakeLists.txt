@@ -54,8 +54,10 @@ target_link_libraries(utopia_envs PUBLIC utopia_core Eigen3::Eigen)
 target_compile_definitions(utopia_envs PRIVATE UTOPIA_PYTHON_DIR="${CMAKE_SOURCE_DIR}/python")
 utopia_warnings(utopia_envs)
 # The simulators never read errno: without it std::sqrt is one instruction, with no
-# library-call branch (results are the same, IEEE sqrt either way).
-target_compile_options(utopia_envs PRIVATE -fno-math-errno)
+# library-call branch (results are the same, IEEE sqrt either way). Aligned functions
+# and loops keep their speed from depending on where unrelated code moves them: without
+# it a change in the CLI alone moved smacsim 3m between 0.93 and 1.02 M env steps/s.
+target_compile_options(utopia_envs PRIVATE -fno-math-errno -falign-functions=64 -falign-loops=32)
 if(UTOPIA_ENVS_ARCH)
   # Only where both the compiler and this machine's CPU have it (we build where we run).
   include(CheckCXXSourceRuns)
