@@ -112,6 +112,7 @@ add_library(utopia_lib STATIC
   utopia/runner/episode_runner.cpp
   utopia/runner/checkpoint.cpp
   utopia/runner/trainer.cpp
+  utopia/runner/load_run.cpp
   utopia/runner/inspect_filter.cpp
   utopia/runner/evaluate.cpp
   utopia/runner/run_dir.cpp

@@ -12,7 +12,6 @@
 
 #include "envs/env_benchmark.h"
 #include "envs/registry.h"
-#include "utopia/algos/model_based/model_based.h"
 #include "utopia/algos/registry.h"
 #include "utopia/core/config.h"
 #include "utopia/core/errors.h"
@@ -23,6 +22,7 @@
 #include "utopia/runner/evaluate.h"
 #include "utopia/runner/experiment.h"
 #include "utopia/runner/inspect_filter.h"
+#include "utopia/runner/load_run.h"
 #include "utopia/runner/render.h"
 #include "utopia/runner/run_dir.h"
 #include "utopia/runner/stop_signal.h"
@@ -85,14 +85,6 @@ int cmd_run(const std::string& file, const std::vector<std::string>& sets,
   return finish_training(runner::train(x, run_dir, options), run_dir);
 }
 
-runner::Experiment experiment_of_run(const std::string& run_dir) {
-  fs::path config_path = fs::path(run_dir) / "config.json";
-  if (!fs::exists(config_path))
-    throw UserError(fmt::format("\"{}\" is not a run directory: it has no config.json.", run_dir));
-  json config = runner::read_json_file(config_path.string());
-  return runner::parse_experiment(config, config.value("name", "run"));
-}
-
 int cmd_resume(const std::string& run_dir, std::optional<int64_t> env_steps,
                std::optional<int64_t> episodes, bool quiet) {
   if (env_steps || episodes) {
@@ -103,7 +95,7 @@ int cmd_resume(const std::string& run_dir, std::optional<int64_t> env_steps,
     runner::parse_experiment(config, "run");  // validate before writing
     runner::write_json_file(config_path.string(), config);
   }
-  runner::Experiment x = experiment_of_run(run_dir);
+  runner::Experiment x = runner::experiment_of_run(run_dir);
   runner::TrainerOptions options;
   options.resume = true;
   options.quiet = quiet;
@@ -111,12 +103,10 @@ int cmd_resume(const std::string& run_dir, std::optional<int64_t> env_steps,
 }
 
 int cmd_eval(const std::string& run_dir, std::optional<int> episodes, const std::string& which) {
-  runner::Experiment x = experiment_of_run(run_dir);
-  std::string path = runner::resolve_checkpoint(run_dir, which);
-  torch::set_num_threads(x.train.threads);
-  auto spec = x.make_env()->spec();
-  auto algorithm = x.make_algorithm(spec, derive_seed(x.train.seed, stream_id("algorithm")));
-  runner::load_algorithm(path, *algorithm);
+  runner::LoadedRun run = runner::load_run(run_dir, which);
+  const runner::Experiment& x = run.experiment;
+  auto& algorithm = run.algorithm;
+  const std::string& path = run.checkpoint;
   int n = episodes.value_or(x.eval.episodes);
   runner::EvalResult r =
       runner::evaluate(*algorithm, x.make_env, n, runner::eval_seed(x.train.seed));
@@ -133,26 +123,17 @@ int cmd_eval(const std::string& run_dir, std::optional<int> episodes, const std:
 
 int cmd_inspect_filter(const std::string& run_dir, const runner::InspectFilterOptions& options,
                        bool as_json) {
-  runner::Experiment x = experiment_of_run(run_dir);
-  torch::set_num_threads(x.train.threads);
-  auto spec = x.make_env()->spec();
-  auto algorithm = x.make_algorithm(spec, derive_seed(x.train.seed, stream_id("algorithm")));
-  auto* model_based = dynamic_cast<algos::ModelBased*>(algorithm.get());
-  if (!model_based)
-    throw UserError(
-        fmt::format("inspect-filter needs a model-based run (utopia, dreamer_ma); "
-                    "\"{}\" is a {} run.",
-                    run_dir, x.algo_name));
-  std::string path = runner::resolve_checkpoint(run_dir, "latest");
-  runner::load_algorithm(path, *algorithm);
-  json report = runner::inspect_filter(*model_based, spec, options);
+  runner::LoadedRun run = runner::load_run(run_dir, "latest");
+  const runner::Experiment& x = run.experiment;
+  const std::string& path = run.checkpoint;
+  json report = runner::inspect_filter(*run.algorithm, run.spec, options);
   if (as_json) {
     std::printf("%s\n", report.dump(2).c_str());
     return 0;
   }
   std::printf("purifier of %s (%s, purifier %s on %s), checkpoint %s\n", x.name.c_str(),
-              x.algo_name.c_str(), model_based->options().purifier.c_str(), x.env_name.c_str(),
-              path.c_str());
+              x.algo_name.c_str(), report["purifier"].get<std::string>().c_str(),
+              x.env_name.c_str(), path.c_str());
   std::printf("relative sensitivity of the purified observation to each group's inputs (%s step)\n",
               report["sweep"][0]["step"].get<std::string>().c_str());
   std::printf("  %-12s %-8s", "purify_from", "scale");
@@ -173,6 +154,15 @@ int cmd_inspect_filter(const std::string& run_dir, const runner::InspectFilterOp
       std::printf("  %-16s %.3f %.3f %.3f\n", it.key().c_str(), (*it)[0].get<double>(),
                   (*it)[1].get<double>(), (*it)[2].get<double>());
   }
+  return 0;
+}
+
+int cmd_digest(const std::string& run_dir, const std::string& which) {
+  runner::LoadedRun run = runner::load_run(run_dir, which);
+  const std::vector<float> parameters = run.algorithm->parameter_snapshot();
+  std::printf("parameters %zu\nfnv1a64 %016llx\ncheckpoint %s\n", parameters.size(),
+              static_cast<unsigned long long>(runner::parameter_digest(parameters)),
+              run.checkpoint.c_str());
   return 0;
 }
 
@@ -275,11 +265,11 @@ int cmd_render(const std::string& map, const std::string& policy, const std::str
           fmt::format("--policy \"{}\": expected heuristic, heuristic_obs, random or a "
                       "run directory.",
                       policy));
-    runner::Experiment x = experiment_of_run(policy);
-    if (x.env_name != "smacsim") throw UserError("utopia render draws smacsim episodes only.");
-    maker = x.make_env;
-    algorithm = x.make_algorithm(maker()->spec(), 0);
-    runner::load_algorithm(runner::resolve_checkpoint(policy, "latest"), *algorithm);
+    runner::LoadedRun run = runner::load_run(policy, "latest");
+    if (run.experiment.env_name != "smacsim")
+      throw UserError("utopia render draws smacsim episodes only.");
+    maker = run.experiment.make_env;
+    algorithm = std::move(run.algorithm);
   }
   runner::RenderResult r = runner::render_episode(*algorithm, maker, options, out_path);
   std::printf("wrote %s: %d steps, return %.2f, %s\n", out_path.c_str(), r.steps, r.episode_return,
@@ -320,6 +310,11 @@ int main(int argc, char** argv) {
   eval->add_option("run_dir", run_dir, "run directory")->required();
   eval->add_option("--episodes", episodes, "episodes (default: the config's eval.episodes)");
   eval->add_option("--checkpoint", which, "latest, or a checkpoint file");
+
+  CLI::App* digest = app.add_subcommand(
+      "digest", "parameter count and digest of a saved policy (equal digests: identical bits)");
+  digest->add_option("run_dir", run_dir, "run directory")->required();
+  digest->add_option("--checkpoint", which, "latest, or a checkpoint file");
 
   CLI::App* list =
       app.add_subcommand("list", "environments, wrappers, algorithms, experiment files");
@@ -386,6 +381,7 @@ int main(int argc, char** argv) {
     if (run->parsed()) return cmd_run(file, sets, seed, out, quiet);
     if (resume->parsed()) return cmd_resume(run_dir, env_steps, resume_episodes, quiet);
     if (eval->parsed()) return cmd_eval(run_dir, episodes, which);
+    if (digest->parsed()) return cmd_digest(run_dir, which);
     if (list->parsed()) return cmd_list();
     if (inspect->parsed()) return cmd_inspect_filter(run_dir, inspect_options, inspect_json);
     if (render->parsed())

@@ -22,8 +22,13 @@ std::string group_of(const std::string& feature) {
 
 }  // namespace
 
-nlohmann::json inspect_filter(algos::ModelBased& algorithm, const envs::EnvSpec& spec,
+nlohmann::json inspect_filter(algos::Algorithm& trained, const envs::EnvSpec& spec,
                               const InspectFilterOptions& o) {
+  auto* model_based = dynamic_cast<algos::ModelBased*>(&trained);
+  if (!model_based)
+    throw UserError(
+        "inspect-filter needs a model-based run (utopia, dreamer_ma), which has a purifier.");
+  algos::ModelBased& algorithm = *model_based;
   if (algorithm.replay_size() == 0)
     throw UserError("inspect-filter: the run's replay buffer is empty; train it first.");
   torch::NoGradGuard no_grad;
@@ -51,6 +56,7 @@ nlohmann::json inspect_filter(algos::ModelBased& algorithm, const envs::EnvSpec&
   auto permutation = torch::randperm(x0.size(0), gen, torch::kInt64);
 
   nlohmann::json report;
+  report["purifier"] = mo.purifier;
   for (const auto& g : names) report["groups"].push_back({{"name", g}, {"features", groups[g]}});
   for (int64_t from : froms)
     for (double scale : scales) {

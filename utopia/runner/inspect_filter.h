@@ -13,7 +13,7 @@
 #include <nlohmann/json.hpp>
 
 namespace utopia::algos {
-class ModelBased;
+class Algorithm;
 }
 namespace utopia::envs {
 struct EnvSpec;
@@ -29,9 +29,10 @@ struct InspectFilterOptions {
   uint64_t seed = 1;                 // sampling noise and the resampling permutation
 };
 
-// A JSON report: {"groups": [{name, features}], "sweep": [{purify_from, scale,
+// A JSON report: {"purifier": kind, "groups": [{name, features}], "sweep": [{purify_from, scale,
 // sensitivity: {group: value}}], "split": {feature: [w_x, w_y, w_z] of agent 0} }.
-nlohmann::json inspect_filter(algos::ModelBased& algorithm, const envs::EnvSpec& spec,
+// Throws UserError when `algorithm` is not model-based.
+nlohmann::json inspect_filter(algos::Algorithm& algorithm, const envs::EnvSpec& spec,
                               const InspectFilterOptions& options);
 
 }  // namespace utopia::runner
