@@ -76,6 +76,7 @@ add_library(utopia_modules STATIC
   modules/policy_net.cpp
   modules/value_normalizer.cpp
   modules/mlp.cpp
+  modules/agent_id.cpp
   modules/diffusion_schedule.cpp
   modules/unet_mlp_denoiser.cpp
   modules/guidance_model.cpp
@@ -99,8 +100,11 @@ add_library(utopia_lib STATIC
   utopia/algos/value_based/qmix.cpp
   utopia/algos/mappo/mappo_options.cpp
   utopia/algos/mappo/chunking.cpp
-  utopia/algos/mappo/gae.cpp
-  utopia/algos/mappo/ppo_loss.cpp
+  utopia/algos/ppo/gae.cpp
+  utopia/algos/ppo/ppo_loss.cpp
+  utopia/algos/ppo/ppo_options.cpp
+  utopia/algos/ppo/ppo_update.cpp
+  utopia/algos/ppo/masks.cpp
   utopia/algos/mappo/mappo.cpp
   utopia/algos/action_sampling.cpp
   utopia/algos/model_based/model_based_options.cpp
@@ -111,6 +115,7 @@ add_library(utopia_lib STATIC
   utopia/runner/experiment.cpp
   utopia/runner/episode_runner.cpp
   utopia/runner/checkpoint.cpp
+  utopia/runner/trainer_state.cpp
   utopia/runner/trainer.cpp
   utopia/runner/load_run.cpp
   utopia/runner/inspect_filter.cpp

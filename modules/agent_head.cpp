@@ -7,12 +7,14 @@
 namespace utopia::modules {
 
 AgentHeadImpl::AgentHeadImpl(AgentHeadOptions o) {
-  from_features_ = register_module("from_features", torch::nn::Linear(o.feature_dim, o.hidden));
+  from_features_ = register_module("from_features", torch::nn::Linear(o.feature_dim(), o.hidden()));
   from_agent_ = register_module(
-      "from_agent", torch::nn::Linear(torch::nn::LinearOptions(o.agent_dim, o.hidden).bias(false)));
-  norm_ = register_module("norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({o.hidden})));
-  rest_ = register_module("rest", Mlp(MlpOptions{o.hidden, o.output_dim, o.hidden,
-                                                 std::max<int64_t>(0, o.layers - 1), true, false}));
+      "from_agent",
+      torch::nn::Linear(torch::nn::LinearOptions(o.agent_dim(), o.hidden()).bias(false)));
+  norm_ = register_module("norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({o.hidden()})));
+  rest_ = register_module("rest", Mlp(MlpOptions(o.hidden(), o.output_dim())
+                                          .hidden(o.hidden())
+                                          .layers(std::max<int64_t>(0, o.layers() - 1))));
 }
 
 torch::Tensor AgentHeadImpl::forward(const torch::Tensor& features,

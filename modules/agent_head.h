@@ -7,6 +7,7 @@
 
 #include <cstdint>
 
+#include <torch/arg.h>
 #include <torch/nn/module.h>
 #include <torch/nn/modules/linear.h>
 #include <torch/nn/modules/normalization.h>
@@ -15,12 +16,15 @@
 
 namespace utopia::modules {
 
+// Chainable, as LibTorch's options: AgentHeadOptions(f, a, out).hidden(64).
 struct AgentHeadOptions {
-  int64_t feature_dim = 0;  // shared per row
-  int64_t agent_dim = 0;    // per agent (id one-hot, own last action, ...)
-  int64_t output_dim = 0;
-  int64_t hidden = 128;
-  int64_t layers = 2;  // hidden layers, the first of them split as above (>= 1)
+  AgentHeadOptions(int64_t feature_dim, int64_t agent_dim, int64_t output_dim)
+      : feature_dim_(feature_dim), agent_dim_(agent_dim), output_dim_(output_dim) {}
+  TORCH_ARG(int64_t, feature_dim);  // shared per row
+  TORCH_ARG(int64_t, agent_dim);    // per agent (id one-hot, own last action, ...)
+  TORCH_ARG(int64_t, output_dim);
+  TORCH_ARG(int64_t, hidden) = 128;
+  TORCH_ARG(int64_t, layers) = 2;  // hidden layers, the first of them split as above (>= 1)
 };
 
 class AgentHeadImpl : public torch::nn::Module {

@@ -4,6 +4,8 @@
 
 #include <torch/torch.h>
 
+#include "modules/agent_id.h"
+
 namespace utopia::modules {
 
 GuidanceModelImpl::GuidanceModelImpl(GuidanceModelOptions o) : options_(o) {
@@ -16,11 +18,10 @@ GuidanceModelImpl::GuidanceModelImpl(GuidanceModelOptions o) : options_(o) {
   logits.select(2, 0).fill_(o.initial_x_logit);
   split_logits_ = register_parameter("split_logits", logits);
   const int64_t n = o.n_agents, joint = o.n_agents * o.n_actions;
-  transition_ = register_module(
-      "transition", Mlp(MlpOptions{o.obs_dim + joint + n, o.obs_dim, o.hidden, 2, true, false}));
-  reward_ = register_module("reward",
-                            Mlp(MlpOptions{n * o.obs_dim + joint, 1, o.hidden, 2, true, false}));
-  value_ = register_module("value", Mlp(MlpOptions{n * o.obs_dim, 1, o.hidden, 2, true, false}));
+  transition_ = register_module("transition",
+                                Mlp(MlpOptions(o.obs_dim + joint + n, o.obs_dim).hidden(o.hidden)));
+  reward_ = register_module("reward", Mlp(MlpOptions(n * o.obs_dim + joint, 1).hidden(o.hidden)));
+  value_ = register_module("value", Mlp(MlpOptions(n * o.obs_dim, 1).hidden(o.hidden)));
 }
 
 std::vector<torch::Tensor> GuidanceModelImpl::predictor_parameters() const {
@@ -44,7 +45,7 @@ torch::Tensor GuidanceModelImpl::noise_weight() const {
 torch::Tensor GuidanceModelImpl::transition(const torch::Tensor& obs,
                                             const torch::Tensor& joint_action) {
   const int64_t b = obs.size(0), n = options_.n_agents;
-  auto id = torch::eye(n).unsqueeze(0).expand({b, n, n});
+  auto id = agent_id_one_hot({b}, n);
   auto a = joint_action.unsqueeze(1).expand({b, n, joint_action.size(1)});
   return transition_->forward(torch::cat({obs, a, id}, 2));
 }

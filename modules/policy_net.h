@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <tuple>
 
+#include <torch/arg.h>
 #include <torch/nn/module.h>
 #include <torch/nn/modules/linear.h>
 #include <torch/nn/modules/normalization.h>
@@ -13,13 +14,16 @@
 
 namespace utopia::modules {
 
+// Chainable, as LibTorch's options: PolicyNetOptions(in, out).hidden(64).recurrent(false).
 struct PolicyNetOptions {
-  int64_t input_dim = 0;
-  int64_t output_dim = 0;  // n_actions for an actor, 1 for a critic
-  int64_t hidden = 64;
-  bool recurrent = true;         // GRU after the MLP (rmappo); false: MLP only (mappo)
-  bool layer_norm_input = true;  // use_feature_normalization
-  double output_gain = 0.01;     // 0.01 for the actor's logits, 1 for the critic
+  PolicyNetOptions(int64_t input_dim, int64_t output_dim)
+      : input_dim_(input_dim), output_dim_(output_dim) {}
+  TORCH_ARG(int64_t, input_dim);
+  TORCH_ARG(int64_t, output_dim);  // n_actions for an actor, 1 for a critic
+  TORCH_ARG(int64_t, hidden) = 64;
+  TORCH_ARG(bool, recurrent) = true;         // GRU after the MLP (rmappo); false: MLP only
+  TORCH_ARG(bool, layer_norm_input) = true;  // use_feature_normalization
+  TORCH_ARG(double, output_gain) = 0.01;     // 0.01 for the actor's logits, 1 for the critic
 };
 
 class PolicyNetImpl : public torch::nn::Module {

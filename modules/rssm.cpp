@@ -16,9 +16,9 @@ RssmImpl::RssmImpl(RssmOptions o) : options_(o) {
   input_norm_ =
       register_module("input_norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({o.hidden})));
   gru_ = register_module("gru", torch::nn::GRUCell(o.hidden, o.deter));
-  prior_ = register_module("prior", Mlp(MlpOptions{o.deter, raw, o.hidden, 1, true, false}));
+  prior_ = register_module("prior", Mlp(MlpOptions(o.deter, raw).hidden(o.hidden).layers(1)));
   posterior_ = register_module(
-      "posterior", Mlp(MlpOptions{o.deter + o.embed_dim, raw, o.hidden, 1, true, false}));
+      "posterior", Mlp(MlpOptions(o.deter + o.embed_dim, raw).hidden(o.hidden).layers(1)));
 }
 
 int64_t RssmImpl::stoch_dim() const {

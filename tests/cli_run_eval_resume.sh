@@ -22,6 +22,20 @@ grep -q "end step" "$dir.eval.txt" || fail "eval printed no end step"
 "$utopia" resume "$dir" --env-steps 900 --quiet > "$dir.resume.txt" 2>&1 || fail "resume exited $?"
 grep -q '"env_steps": 9[0-9][0-9]' "$dir/summary.json" || fail "resume did not reach 900 steps"
 
+# resume --episodes N with a changed N (an episode budget is not part of what a checkpoint
+# must match): the run continues to N episodes and config.json holds the new budget.
+episodes_now=$(python3 -c "import json; print(json.load(open('$dir/summary.json'))['episodes'])")
+"$utopia" resume "$dir" --episodes $((episodes_now + 5)) --env-steps 100000 --quiet \
+  > "$dir.resume_episodes.txt" 2>&1 || fail "resume --episodes exited $?: $(cat "$dir.resume_episodes.txt")"
+python3 - "$dir" "$((episodes_now + 5))" <<'PY' || fail "resume --episodes did not run to the new budget"
+import json, sys
+d, n = sys.argv[1], int(sys.argv[2])
+assert json.load(open(d + "/summary.json"))["episodes"] == n
+assert json.load(open(d + "/config.json"))["train"]["episodes"] == n
+PY
+# A refused resume changes nothing on disk: config.json keeps its bytes.
+cp "$dir/config.json" "$dir.config.before"
+
 # Corrupt the newest checkpoint: eval and resume refuse it with exit code 2, naming the file.
 latest=$(ls "$dir"/checkpoints/*.utck | sort | tail -n 1)
 printf 'garbage' | dd of="$latest" bs=1 seek=100 conv=notrunc status=none
@@ -37,4 +51,5 @@ set +e
 code=$?
 set -e
 [ "$code" = 2 ] || fail "resume from a corrupted checkpoint exited $code"
+cmp -s "$dir/config.json" "$dir.config.before" || fail "a refused resume rewrote config.json"
 echo "ok"

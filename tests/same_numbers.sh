@@ -6,7 +6,9 @@
 #   cp build/utopia /tmp/utopia-before    # before the change
 #   ... change, rebuild ...
 #   bash tests/same_numbers.sh /tmp/utopia-before build/utopia [WORK_DIR]
-# Exit code 0 when every case matches, 1 otherwise (each mismatch is printed).
+# When the change renames config keys, give the old binary its own experiment files:
+#   git worktree add /tmp/before-tree COMMIT; OLD_TREE=/tmp/before-tree bash tests/same_numbers.sh ...
+# ONLY="name1 name2" runs only those cases. Exit code 0 when every case matches, 1 otherwise (each mismatch is printed).
 set -uo pipefail
 if [ $# -lt 2 ]; then
   echo "usage: bash tests/same_numbers.sh OLD_UTOPIA NEW_UTOPIA [WORK_DIR]" >&2
@@ -59,19 +61,26 @@ EOF
 failed=0
 for c in "${cases[@]}"; do
   IFS='|' read -r name file overrides <<<"$c"
+  if [ -n "${ONLY:-}" ] && [[ " $ONLY " != *" $name "* ]]; then continue; fi
   args=(--set train.threads=1 --set log.interval=500 --set checkpoint.interval=1000000000)
   for o in $overrides; do args+=(--set "$o"); done
   for which in old new; do
     bin="$old"
-    [ "$which" = new ] && bin="$new"
+    tree="${OLD_TREE:-.}"
+    [ "$which" = new ] && bin="$new" && tree=.
     rm -rf "$work/$name.$which"
-    if ! "$bin" run "$file" "${args[@]}" --quiet --out "$work/$name.$which" >"$work/$name.$which.out" 2>&1; then
+    if ! (cd "$tree" && "$bin" run "$file" "${args[@]}" --quiet --out "$work/$name.$which" >"$work/$name.$which.out" 2>&1); then
       echo "FAIL $name: the $which binary failed (see $work/$name.$which.out)"
       failed=1
       continue 2
     fi
     strip_timing "$work/$name.$which/metrics.jsonl" >"$work/$name.$which.rows"
-    "$bin" digest "$work/$name.$which" | grep -v '^checkpoint' >"$work/$name.$which.digest"
+    if ! "$bin" digest "$work/$name.$which" >"$work/$name.$which.digest.out" 2>&1; then
+      echo "FAIL $name: digest by the $which binary failed: $(cat "$work/$name.$which.digest.out")"
+      failed=1
+      continue 2
+    fi
+    grep -v '^checkpoint' "$work/$name.$which.digest.out" >"$work/$name.$which.digest"
   done
   if ! cmp -s "$work/$name.old.rows" "$work/$name.new.rows"; then
     echo "FAIL $name: metrics rows differ"

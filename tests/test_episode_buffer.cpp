@@ -100,9 +100,17 @@ TEST_CASE("an empty replay buffer's checkpoint round-trips", "[data][checkpoint]
   const std::string payload = bytes.str();
   torch::serialize::InputArchive in;
   in.load_from(payload.data(), payload.size());
+  // Loaded into a buffer that holds episodes, the empty checkpoint replaces them all.
   data::EpisodeBuffer restored(shape, 5);
+  restored.insert(make_batch(shape, {4, 7, 2}, 3.0f));
+  REQUIRE(restored.size() == 3);
   restored.load(in);
   REQUIRE(restored.size() == 0);
-  restored.insert(make_batch(shape, {4}, 1.0f));
+  // ... and the ring restarts at slot 0: the next episode lands there, alone.
+  const auto slots = restored.insert(make_batch(shape, {4}, 1.0f));
+  REQUIRE(slots == std::vector<int64_t>{0});
   REQUIRE(restored.size() == 1);
+  auto one = restored.gather({0});
+  REQUIRE(one.actions.size(1) == 4);
+  REQUIRE(one.reward.sum().item<float>() == Approx(4 * 1.0f + 0.25f * (0 + 1 + 2 + 3)));
 }

@@ -11,9 +11,10 @@
 #include "modules/value_normalizer.h"
 #include "resume_check.h"
 #include "utopia/algos/mappo/chunking.h"
-#include "utopia/algos/mappo/gae.h"
 #include "utopia/algos/mappo/mappo.h"
-#include "utopia/algos/mappo/ppo_loss.h"
+#include "utopia/algos/ppo/gae.h"
+#include "utopia/algos/ppo/masks.h"
+#include "utopia/algos/ppo/ppo_loss.h"
 #include "utopia/core/checkpoint_file.h"
 #include "utopia/core/errors.h"
 #include "utopia/core/metrics.h"
@@ -118,7 +119,7 @@ TEST_CASE("chunks: layout, initial states, and the same outputs as whole sequenc
 
   // A GRU run chunk by chunk from those starts gives the whole sequence's outputs.
   torch::manual_seed(5);
-  modules::PolicyNet net(modules::PolicyNetOptions{4, 6, 8, true, true, 1.0});
+  modules::PolicyNet net(modules::PolicyNetOptions(4, 6).hidden(8).output_gain(1.0));
   auto inputs = torch::randn({3, 7, 4});
   torch::NoGradGuard no_grad;
   auto [whole, states] = net->forward_with_states(inputs, net->initial_state(3));

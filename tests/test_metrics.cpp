@@ -47,3 +47,13 @@ TEST_CASE("metrics rows go to JSONL and CSV, and a resumed writer drops later ro
   REQUIRE(lines == 3);
   fs::remove_all(dir);
 }
+
+TEST_CASE("a metrics key that is not a column is refused, not dropped", "[core][metrics]") {
+  fs::path dir = fs::temp_directory_path() / "utopia_test_metrics_unknown";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  MetricsWriter w(dir.string(), {"env_steps", "losses/td_error"});
+  REQUIRE_THROWS_WITH(w.write({{"env_steps", 10}, {"losses/td_eror", 0.5}}),
+                      Catch::Contains("\"losses/td_eror\"") && Catch::Contains("not one of"));
+  REQUIRE(w.rows_written() == 0);
+}

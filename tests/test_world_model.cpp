@@ -119,7 +119,7 @@ void set_output_bias(torch::nn::Module& module, const std::string& name,
 TEST_CASE("imagination: shapes, predicted action masks and termination", "[algos][imagination]") {
   torch::manual_seed(2);
   auto wm = small_world_model();
-  modules::PolicyNet actor(modules::PolicyNetOptions{5 + 2, 3, 16, false, true, 0.01});
+  modules::PolicyNet actor(modules::PolicyNetOptions(5 + 2, 3).hidden(16).recurrent(false));
   auto gen = at::make_generator<at::CPUGeneratorImpl>(4);
   algos::ImaginationStart start{torch::randn({6, 16}), torch::zeros({6, 16}),
                                 torch::zeros({6, 2, 3})};
@@ -153,7 +153,8 @@ TEST_CASE("imagination: shapes, predicted action masks and termination", "[algos
 
 TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted run",
           "[runner][resume][utopia]") {
-  for (const char* purifier : {"guided_diffusion", "guided_diffusion+h", "shared_encoder"}) {
+  for (const char* purifier : {"guided_diffusion", "guided_diffusion+h", "shared_encoder",
+                               "vae_shared", "identity", "diffusion"}) {
     INFO("purifier " << purifier);
     const bool with_h = std::string(purifier) == "guided_diffusion+h";
     auto config = test::small_qmix_config(400, 2);
@@ -184,7 +185,7 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
 TEST_CASE("AgentHead equals a first layer on [features, agent input] per agent",
           "[modules][world_model]") {
   torch::manual_seed(4);
-  modules::AgentHead head(modules::AgentHeadOptions{6, 3, 2, 8, 2});
+  modules::AgentHead head(modules::AgentHeadOptions(6, 3, 2).hidden(8).layers(2));
   auto features = torch::randn({5, 6}), agent = torch::randn({5, 4, 3});
   auto out = head->forward(features, agent);
   REQUIRE(out.sizes() == torch::IntArrayRef({5, 4, 2}));

@@ -87,16 +87,15 @@ int cmd_run(const std::string& file, const std::vector<std::string>& sets,
 
 int cmd_resume(const std::string& run_dir, std::optional<int64_t> env_steps,
                std::optional<int64_t> episodes, bool quiet) {
-  if (env_steps || episodes) {
-    fs::path config_path = fs::path(run_dir) / "config.json";
-    json config = runner::read_json_file(config_path.string());
-    if (env_steps) config["train"]["env_steps"] = *env_steps;
-    if (episodes) config["train"]["episodes"] = *episodes;
-    runner::parse_experiment(config, "run");  // validate before writing
-    runner::write_json_file(config_path.string(), config);
-  }
   runner::Experiment x = runner::experiment_of_run(run_dir);
   runner::TrainerOptions options;
+  if (env_steps || episodes) {  // new budgets, written once the checkpoint has loaded
+    json config = x.config;
+    if (env_steps) config["train"]["env_steps"] = *env_steps;
+    if (episodes) config["train"]["episodes"] = *episodes;
+    x = runner::parse_experiment(config, x.name);
+    options.rewrite_config = true;
+  }
   options.resume = true;
   options.quiet = quiet;
   return finish_training(runner::train(x, run_dir, options), run_dir);
@@ -265,9 +264,9 @@ int cmd_render(const std::string& map, const std::string& policy, const std::str
           fmt::format("--policy \"{}\": expected heuristic, heuristic_obs, random or a "
                       "run directory.",
                       policy));
-    runner::LoadedRun run = runner::load_run(policy, "latest");
-    if (run.experiment.env_name != "smacsim")
+    if (runner::experiment_of_run(policy).env_name != "smacsim")
       throw UserError("utopia render draws smacsim episodes only.");
+    runner::LoadedRun run = runner::load_run(policy, "latest");
     maker = run.experiment.make_env;
     algorithm = std::move(run.algorithm);
   }

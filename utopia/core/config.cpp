@@ -126,6 +126,13 @@ std::vector<std::string> ConfigReader::text_list(const std::string& key,
   return value;
 }
 
+void ConfigReader::refuse_renamed(const std::string& old_key, const std::string& new_key) const {
+  if (find(old_key))
+    throw ConfigError(
+        fmt::format("unknown config key \"{}\" (did you mean \"{}\"?): it was renamed.",
+                    key_path(old_key), key_path(new_key)));
+}
+
 std::string ConfigReader::choice(const std::string& key, const std::string& default_value,
                                  const std::vector<std::string>& allowed) {
   std::string value = text(key, default_value);

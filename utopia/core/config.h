@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <limits>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <nlohmann/json_fwd.hpp>
@@ -43,6 +44,25 @@ class ConfigReader {
   // An integer that must be one of `allowed`.
   int64_t integer_choice(const std::string& key, int64_t default_value,
                          const std::vector<int64_t>& allowed);
+
+  // Throws ConfigError if the section holds `old_key`, a key renamed to `new_key`.
+  void refuse_renamed(const std::string& old_key, const std::string& new_key) const;
+
+  // A string that must be one of `names`, returned as its enum value.
+  template <typename Enum>
+  Enum enum_choice(const std::string& key, Enum default_value,
+                   const std::vector<std::pair<std::string, Enum>>& names) {
+    std::vector<std::string> allowed;
+    std::string default_name;
+    for (const auto& [name, value] : names) {
+      allowed.push_back(name);
+      if (value == default_value) default_name = name;
+    }
+    const std::string chosen = choice(key, default_name, allowed);
+    for (const auto& [name, value] : names)
+      if (name == chosen) return value;
+    return default_value;
+  }
 
   // A nested object (an empty one when absent).
   ConfigReader section(const std::string& key);

@@ -1,7 +1,9 @@
 #include "utopia/core/metrics.h"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <stdexcept>
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
@@ -51,6 +53,12 @@ MetricsWriter::MetricsWriter(const std::string& dir, std::vector<std::string> co
 }
 
 void MetricsWriter::write(const MetricRow& row) {
+  // A key outside the columns is a name an algorithm forgot to list in metric_names():
+  // refused, not dropped, so no scalar is silently lost.
+  for (const auto& [name, value] : row)
+    if (std::find(columns_.begin(), columns_.end(), name) == columns_.end())
+      throw std::logic_error(fmt::format(
+          "metrics row has \"{}\", which is not one of the run's metric columns", name));
   json line = json::object();
   for (size_t i = 0; i < columns_.size(); ++i) {
     auto it = row.find(columns_[i]);

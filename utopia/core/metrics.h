@@ -20,6 +20,7 @@ class MetricsWriter {
   // a resumed run drops what was logged after its checkpoint.
   MetricsWriter(const std::string& dir, std::vector<std::string> columns, int64_t keep_rows = 0);
 
+  // Throws std::logic_error for a key that is not a column (a programming error).
   void write(const MetricRow& row);
   int64_t rows_written() const { return rows_; }
 

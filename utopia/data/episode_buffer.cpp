@@ -45,7 +45,7 @@ void EpisodeBuffer::reserve(int64_t episodes) {
   grow(length_, torch::zeros({c}, torch::kInt64));
 }
 
-void EpisodeBuffer::insert(const EpisodeBatch& b) {
+std::vector<int64_t> EpisodeBuffer::insert(const EpisodeBatch& b) {
   const int64_t e = b.n_episodes, t = shape_.max_steps, n = shape_.n_agents;
   auto obs = from_vector(b.obs.data(), {e, t + 1, n, shape_.obs_dim}, torch::kFloat32);
   auto state = from_vector(b.state.data(), {e, t + 1, shape_.state_dim}, torch::kFloat32);
@@ -71,6 +71,7 @@ void EpisodeBuffer::insert(const EpisodeBatch& b) {
   length_.index_copy_(0, index, length);
   next_ = (next_ + e) % capacity_;
   size_ = std::min(capacity_, size_ + e);
+  return slots;
 }
 
 EpisodeTensors EpisodeBuffer::sample(int64_t batch_size, std::mt19937_64& rng) const {

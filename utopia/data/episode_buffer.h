@@ -32,7 +32,9 @@ class EpisodeBuffer {
  public:
   EpisodeBuffer(EpisodeShape shape, int64_t capacity);
 
-  void insert(const EpisodeBatch& batch);
+  // Stores the batch's episodes in ring order, overwriting the oldest; returns the slots
+  // written, one per episode in batch order (side data kept per slot follows these).
+  std::vector<int64_t> insert(const EpisodeBatch& batch);
   int64_t size() const { return size_; }
   int64_t capacity() const { return capacity_; }
   bool can_sample(int64_t batch_size) const { return size_ >= batch_size; }

@@ -20,43 +20,12 @@ constexpr int kFormatVersion = 1;
 
 // What must match between a checkpoint and the run loading it.
 json identity_of(json config) {
-  config["train"].erase("env_steps");
+  config["train"].erase("env_steps");  // the budgets: `resume` may change them
+  config["train"].erase("episodes");
   config.erase("name");
   config.erase("description");
   config.erase("log");
   return config;
-}
-
-json state_to_json(const TrainerState& s) {
-  return {{"env_steps", s.env_steps},
-          {"episodes", s.episodes},
-          {"updates", s.updates},
-          {"metrics_rows", s.metrics_rows},
-          {"next_eval", s.next_eval},
-          {"next_log", s.next_log},
-          {"next_checkpoint", s.next_checkpoint},
-          {"wall_seconds", s.wall_seconds},
-          {"episode_counters", s.episode_counters},
-          {"open_row", s.open_row},
-          {"last_eval", s.last_eval},
-          {"best_eval", s.best_eval}};
-}
-
-TrainerState state_from_json(const json& j) {
-  TrainerState s;
-  s.env_steps = j.at("env_steps").get<int64_t>();
-  s.episodes = j.at("episodes").get<int64_t>();
-  s.updates = j.at("updates").get<int64_t>();
-  s.metrics_rows = j.at("metrics_rows").get<int64_t>();
-  s.next_eval = j.at("next_eval").get<int64_t>();
-  s.next_log = j.at("next_log").get<int64_t>();
-  s.next_checkpoint = j.at("next_checkpoint").get<int64_t>();
-  s.wall_seconds = j.at("wall_seconds").get<double>();
-  s.episode_counters = j.at("episode_counters").get<std::vector<int64_t>>();
-  s.open_row = j.at("open_row");
-  s.last_eval = j.at("last_eval");
-  s.best_eval = j.at("best_eval");
-  return s;
 }
 
 torch::serialize::InputArchive open_archive(const std::string& path, json& meta) {
@@ -94,8 +63,7 @@ void load_algorithm_from(torch::serialize::InputArchive& archive, const std::str
 void save_checkpoint(const std::string& path, const json& config, const TrainerState& state,
                      const algos::Algorithm& algorithm) {
   torch::serialize::OutputArchive archive;
-  json meta = {
-      {"format_version", kFormatVersion}, {"config", config}, {"state", state_to_json(state)}};
+  json meta = {{"format_version", kFormatVersion}, {"config", config}, {"state", state.to_json()}};
   algos::write_string(archive, "meta", meta.dump());
   torch::serialize::OutputArchive algo;
   algorithm.save(algo);
@@ -117,7 +85,7 @@ TrainerState load_checkpoint(const std::string& path, const json& config,
   archive.read("torch_rng", rng_state);
   at::Generator generator = at::detail::getDefaultCPUGenerator();
   generator.set_state(rng_state);
-  return state_from_json(meta.at("state"));
+  return TrainerState::from_json(meta.at("state"));
 }
 
 void load_algorithm(const std::string& path, algos::Algorithm& algorithm) {

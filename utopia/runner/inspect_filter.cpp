@@ -56,7 +56,7 @@ nlohmann::json inspect_filter(algos::Algorithm& trained, const envs::EnvSpec& sp
   auto permutation = torch::randperm(x0.size(0), gen, torch::kInt64);
 
   nlohmann::json report;
-  report["purifier"] = mo.purifier;
+  report["purifier"] = algos::to_string(mo.purifier);
   for (const auto& g : names) report["groups"].push_back({{"name", g}, {"features", groups[g]}});
   for (int64_t from : froms)
     for (double scale : scales) {

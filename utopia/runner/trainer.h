@@ -1,20 +1,38 @@
-// The training loop: collect a batch of episodes, store it, train, evaluate, log,
-// checkpoint; until the budget is spent or a stop is requested.
+// The training loop: collect a batch of episodes, store it, train, then evaluate, log
+// and checkpoint as their clocks fall due; until the budget is spent or a stop is
+// requested.
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <functional>
+#include <memory>
+#include <optional>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
 #include "utopia/runner/experiment.h"
+#include "utopia/runner/trainer_state.h"
+
+namespace utopia {
+class MetricsWriter;
+class ProgressLine;
+class RunLog;
+}  // namespace utopia
 
 namespace utopia::runner {
+
+class EpisodeRunner;
+class Evaluator;
 
 struct TrainerOptions {
   bool resume = false;  // continue from the latest checkpoint in the run directory
   bool quiet = false;   // no progress line and no log echo on stderr
+  // Resume with changed budgets: config.json is rewritten with the experiment's config
+  // once its checkpoint has loaded (a refused resume changes nothing on disk).
+  bool rewrite_config = false;
   // Stops (with a checkpoint, as a signal would) before a batch once this returns
   // true for the current env step count. For tests of interruption and resume.
   std::function<bool(int64_t env_steps)> stop_when;
@@ -25,8 +43,47 @@ struct TrainResult {
   nlohmann::json summary;  // as written to summary.json
 };
 
-// Runs (or resumes) `experiment` in `run_dir`, which holds config.json, metrics.jsonl,
+// One run (or its continuation) in a run directory holding config.json, metrics.jsonl,
 // metrics.csv, log.txt, checkpoints/ and summary.json.
+class Trainer {
+ public:
+  Trainer(const Experiment& experiment, std::string run_dir, TrainerOptions options = {});
+  ~Trainer();
+  TrainResult run();
+
+ private:
+  void collect_and_train();
+  // After each batch (and once at the end): evaluate, write a row, checkpoint, as due.
+  void after_batch(bool last);
+  void evaluate(MetricRow& row);
+  void write_row(MetricRow& row);
+  void save();
+  bool budget_spent() const;
+  double seconds_here() const;
+  double sps_here() const;
+  nlohmann::json summary(bool finished) const;
+  void note(const std::string& message);      // log.txt and stderr
+  void log_only(const std::string& message);  // log.txt
+
+  const Experiment& x_;
+  const std::string run_dir_, checkpoint_dir_;
+  const TrainerOptions options_;
+  const std::chrono::steady_clock::time_point started_;
+  envs::EnvSpec spec_;
+  std::unique_ptr<algos::Algorithm> algorithm_;
+  std::unique_ptr<EpisodeRunner> runner_;
+  TrainerState st_;
+  std::string resumed_from_;
+  std::unique_ptr<MetricsWriter> metrics_;
+  std::unique_ptr<ProgressLine> progress_;
+  std::unique_ptr<RunLog> log_;
+  std::unique_ptr<Evaluator> evaluator_;
+  int64_t steps_at_start_ = 0;
+  double wall_before_ = 0;
+  int64_t saved_at_ = -1;
+};
+
+// Runs (or resumes) `experiment` in `run_dir`: Trainer(...).run().
 TrainResult train(const Experiment& experiment, const std::string& run_dir,
                   const TrainerOptions& options = {});
 

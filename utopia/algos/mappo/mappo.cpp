@@ -5,17 +5,17 @@
 
 #include <torch/torch.h>
 
+#include "modules/agent_id.h"
 #include "utopia/algos/action_sampling.h"
 #include "utopia/algos/mappo/chunking.h"
-#include "utopia/algos/mappo/gae.h"
-#include "utopia/algos/mappo/ppo_loss.h"
+#include "utopia/algos/ppo/gae.h"
+#include "utopia/algos/ppo/masks.h"
+#include "utopia/algos/ppo/ppo_update.h"
 #include "utopia/algos/serialize.h"
 
 namespace utopia::algos {
 
 namespace {
-
-constexpr double kMaskedLogit = -1e10;
 
 torch::Tensor blob(const void* data, std::vector<int64_t> sizes, torch::Dtype dtype) {
   return torch::from_blob(const_cast<void*>(data), sizes, torch::TensorOptions().dtype(dtype));
@@ -45,12 +45,6 @@ double learning_rate(torch::optim::Optimizer& optimizer) {
 
 }  // namespace
 
-torch::Tensor active_agent_mask(const torch::Tensor& avail) {
-  const int64_t last = avail.dim() - 1;
-  auto dead = avail.select(last, 0).logical_and(avail.sum(last) == 1);
-  return dead.logical_not().to(torch::kFloat32);
-}
-
 Mappo::Mappo(const envs::EnvSpec& spec, MappoOptions options, uint64_t seed)
     : options_(options),
       n_agents_(spec.n_agents),
@@ -59,14 +53,16 @@ Mappo::Mappo(const envs::EnvSpec& spec, MappoOptions options, uint64_t seed)
       state_dim_(spec.state_dim),
       rng_(seed) {
   const int64_t id = options_.agent_id ? n_agents_ : 0;
-  modules::PolicyNetOptions actor{
-      obs_dim_ + id, n_actions_, options_.hidden, options_.recurrent, options_.layer_norm_input,
-      0.01};
-  modules::PolicyNetOptions critic{critic_input_dim() + id,   1,
-                                   options_.hidden,           options_.recurrent,
-                                   options_.layer_norm_input, 1.0};
-  actor_ = modules::PolicyNet(actor);
-  critic_ = modules::PolicyNet(critic);
+  actor_ = modules::PolicyNet(modules::PolicyNetOptions(obs_dim_ + id, n_actions_)
+                                  .hidden(options_.hidden)
+                                  .recurrent(options_.recurrent)
+                                  .layer_norm_input(options_.layer_norm_input)
+                                  .output_gain(0.01));
+  critic_ = modules::PolicyNet(modules::PolicyNetOptions(critic_input_dim() + id, 1)
+                                   .hidden(options_.hidden)
+                                   .recurrent(options_.recurrent)
+                                   .layer_norm_input(options_.layer_norm_input)
+                                   .output_gain(1.0));
   value_norm_ = modules::ValueNormalizer();
   actor_optimizer_ = std::make_unique<torch::optim::Adam>(
       actor_->parameters(), torch::optim::AdamOptions(options_.lr).eps(options_.optim_eps));
@@ -111,10 +107,7 @@ void Mappo::act(const float* obs, const uint8_t* avail, int num_envs, int64_t /*
 
 torch::Tensor Mappo::with_agent_id(const torch::Tensor& per_agent) const {
   const int64_t b = per_agent.size(0), t = per_agent.size(1);
-  auto x = per_agent;
-  if (options_.agent_id)
-    x = torch::cat(
-        {x, torch::eye(n_agents_).view({1, 1, n_agents_, n_agents_}).expand({b, t, -1, -1})}, 3);
+  auto x = options_.agent_id ? modules::append_agent_id(per_agent) : per_agent;
   return x.permute({0, 2, 1, 3}).reshape({b * n_agents_, t, x.size(3)});
 }
 
@@ -177,14 +170,14 @@ MetricRow Mappo::update(const data::EpisodeBatch& b, int64_t env_steps) {
       actor_h0 = actor_->initial_state(rows);
       critic_h0 = critic_->initial_state(rows);
     }
-    old_log_probs = torch::log_softmax(logits.masked_fill(blocked, kMaskedLogit), 2)
+    old_log_probs = masked_log_softmax(logits, blocked)
                         .gather(2, row_actions.unsqueeze(2))
                         .squeeze(2);                       // [R, T]
     auto critic_values = to_btn(values, e, n).squeeze(3);  // [E, T+1, N], critic scale
     auto team_values =
         options_.value_norm ? value_norm_->denormalize(critic_values) : critic_values;
     advantages = gae_advantages(reward.unsqueeze(2), terminated.unsqueeze(2), filled.unsqueeze(2),
-                                team_values, options_.gamma, options_.gae_lambda);
+                                team_values, options_.ppo.gamma, options_.ppo.gae_lambda);
     returns = advantages + team_values.slice(1, 0, steps);
     old_values = critic_values.slice(1, 0, steps);
     if (options_.value_norm) {
@@ -197,64 +190,51 @@ MetricRow Mappo::update(const data::EpisodeBatch& b, int64_t env_steps) {
       }
       returns = value_norm_->normalize(returns);
     }
-    auto count = mask.sum().clamp_min(1.0);
-    auto mean = (advantages * mask).sum() / count;
-    auto var = (((advantages - mean) * mask).pow(2)).sum() / count;
-    advantages = (advantages - mean) / (var.sqrt() + 1e-5);
+    advantages = masked_normalize(advantages, mask);
   }
 
   auto units = [&](const torch::Tensor& per_row_tensor) {
     return chunked ? to_chunks(per_row_tensor, length) : per_row_tensor;
   };
-  auto unit_actor_in = units(actor_in), unit_critic_in = units(critic_in.slice(1, 0, steps));
-  auto unit_blocked = units(blocked), unit_actions = units(row_actions);
-  auto unit_old_log_probs = units(old_log_probs), unit_old_values = units(per_row(old_values));
-  auto unit_advantages = units(per_row(advantages)), unit_returns = units(per_row(returns));
-  auto unit_mask = units(per_row(mask));  // [U, L]
-  std::vector<int64_t> kept;              // units with at least one active step
+  PpoData data;
+  data.actor_inputs = units(actor_in);
+  data.actor_h0 = actor_h0;
+  data.unavailable = units(blocked);
+  data.actions = units(row_actions);
+  data.old_log_probs = units(old_log_probs);
+  data.advantages = units(per_row(advantages));
+  data.policy_mask = units(per_row(mask));  // [U, L]
+  data.critic_inputs = units(critic_in.slice(1, 0, steps));
+  data.critic_h0 = critic_h0;
+  data.old_values = units(per_row(old_values));
+  data.returns = units(per_row(returns));
+  data.value_mask = data.policy_mask;
+  std::vector<int64_t> kept;  // units with at least one active step
   {
-    auto active = (unit_mask.sum(1) > 0).contiguous();
+    auto active = (data.policy_mask.sum(1) > 0).contiguous();
     const bool* a = active.data_ptr<bool>();
     for (int64_t u = 0; u < active.size(0); ++u)
       if (a[u]) kept.push_back(u);
   }
-
-  PpoLossOptions loss_options{options_.clip, options_.value_clip, options_.huber_delta};
-  MetricRow sums;
-  int64_t count = 0;
+  // Each epoch shuffles the kept units; mini-batch g takes every groups-th of them.
   const int64_t n_kept = static_cast<int64_t>(kept.size());
-  const int64_t groups = std::min(options_.num_mini_batch, n_kept);
-  for (int64_t epoch = 0; epoch < options_.ppo_epochs && n_kept > 0; ++epoch) {
+  const int64_t groups = std::min(options_.ppo.num_mini_batch, n_kept);
+  auto mini_batches = [&](int64_t /*epoch*/) {
     std::shuffle(kept.begin(), kept.end(), rng_);
+    std::vector<torch::Tensor> out;
     for (int64_t g = 0; g < groups; ++g) {
       std::vector<int64_t> picked;
       for (int64_t k = g; k < n_kept; k += groups) picked.push_back(kept[static_cast<size_t>(k)]);
-      auto idx = torch::tensor(picked, torch::kInt64);
-      auto logits = std::get<0>(
-          actor_->forward(unit_actor_in.index_select(0, idx), actor_h0.index_select(1, idx)));
-      auto log_probs_all = torch::log_softmax(
-          logits.masked_fill(unit_blocked.index_select(0, idx), kMaskedLogit), 2);
-      PpoLossInput in;
-      in.log_probs =
-          log_probs_all.gather(2, unit_actions.index_select(0, idx).unsqueeze(2)).squeeze(2);
-      in.entropy = -(log_probs_all.exp() * log_probs_all).sum(2);
-      in.old_log_probs = unit_old_log_probs.index_select(0, idx);
-      in.advantages = unit_advantages.index_select(0, idx);
-      in.policy_mask = unit_mask.index_select(0, idx);
-      in.values = std::get<0>(critic_->forward(unit_critic_in.index_select(0, idx),
-                                               critic_h0.index_select(1, idx)))
-                      .squeeze(2);
-      in.old_values = unit_old_values.index_select(0, idx);
-      in.returns = unit_returns.index_select(0, idx);
-      in.value_mask = in.policy_mask;
-      PpoLosses losses = ppo_losses(in, loss_options);
-
-      ppo_step(losses, *actor_, *actor_optimizer_, *critic_, *critic_optimizer_,
-               {options_.entropy_coef, options_.value_coef, options_.grad_clip}, sums);
-      ++count;
+      out.push_back(torch::tensor(picked, torch::kInt64));
     }
-  }
-  for (auto& [name, v] : sums) v /= static_cast<double>(std::max<int64_t>(count, 1));
+    return out;
+  };
+  PpoUpdateOptions update_options;
+  update_options.epochs = n_kept > 0 ? options_.ppo.ppo_epochs : 0;
+  update_options.loss = ppo_loss_options(options_.ppo);
+  update_options.step = ppo_step_options(options_.ppo);
+  MetricRow sums = ppo_update(data, actor_, *actor_optimizer_, critic_, *critic_optimizer_,
+                              update_options, mini_batches);
   if (options_.linear_lr_decay) sums["losses/actor_lr"] = learning_rate(*actor_optimizer_);
   ++updates_;
   return sums;

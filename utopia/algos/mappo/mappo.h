@@ -26,10 +26,6 @@
 
 namespace utopia::algos {
 
-// 1 where an agent is alive: avail [..., n_actions] (bool) -> [...] float. Dead means the
-// no-op (action 0) is its only available action.
-torch::Tensor active_agent_mask(const torch::Tensor& avail);
-
 class Mappo final : public Algorithm {
  public:
   Mappo(const envs::EnvSpec& spec, MappoOptions options, uint64_t seed);

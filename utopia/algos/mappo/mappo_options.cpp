@@ -19,17 +19,8 @@ MappoOptions parse_mappo_options(ConfigReader& c, const std::string& name) {
   o.lr = c.real("lr", o.lr, 1e-8, 1.0);
   o.critic_lr = c.real("critic_lr", o.critic_lr, 1e-8, 1.0);
   o.optim_eps = c.real("optim_eps", o.optim_eps, 0.0, 1.0);
-  o.ppo_epochs = c.integer("ppo_epochs", o.ppo_epochs, 1, 1000);
-  o.num_mini_batch = c.integer("num_mini_batch", o.num_mini_batch, 1, 4096);
+  o.ppo = parse_ppo_options(c, o.ppo);
   o.data_chunk_length = c.integer("data_chunk_length", o.data_chunk_length, 0, 100000);
-  o.clip = c.real("clip", o.clip, 0.0, 10.0);
-  o.value_clip = c.real("value_clip", o.value_clip, 0.0, 1e6);
-  o.huber_delta = c.real("huber_delta", o.huber_delta, 0.0, 1e6);
-  o.entropy_coef = c.real("entropy_coef", o.entropy_coef, 0.0, 10.0);
-  o.value_coef = c.real("value_coef", o.value_coef, 0.0, 100.0);
-  o.grad_clip = c.real("grad_clip", o.grad_clip, 0.0);
-  o.gamma = c.real("gamma", o.gamma, 0.0, 1.0);
-  o.gae_lambda = c.real("gae_lambda", o.gae_lambda, 0.0, 1.0);
   o.value_norm = c.flag("value_norm", o.value_norm);
   o.popart = c.flag("popart", o.popart);
   if (o.popart && !o.value_norm)

@@ -10,6 +10,8 @@
 #include <cstdint>
 #include <string>
 
+#include "utopia/algos/ppo/ppo_options.h"
+
 namespace utopia {
 class ConfigReader;
 }
@@ -32,20 +34,12 @@ struct MappoOptions {
   double lr = 5e-4;
   double critic_lr = 5e-4;
   double optim_eps = 1e-5;
-  int64_t ppo_epochs = 15;
-  int64_t num_mini_batch = 1;  // over chunks (or whole episodes)
+  // Epochs, mini-batches (over chunks or whole episodes), clipping, losses, GAE.
+  PpoOptions ppo;
   // Recurrent training cuts each agent's episode into chunks of this many steps, each
   // started from the hidden state the acting parameters reach there (the reference's
   // data_chunk_length, 10 there); 0: whole episodes. MLPs ignore it.
   int64_t data_chunk_length = 0;
-  double clip = 0.2;
-  double value_clip = 0.2;
-  double huber_delta = 10.0;  // 0: squared error
-  double entropy_coef = 0.01;
-  double value_coef = 1.0;
-  double grad_clip = 10.0;
-  double gamma = 0.99;
-  double gae_lambda = 0.95;
   bool value_norm = true;
   // With value_norm: rescale the critic's output layer whenever the statistics move, so
   // its denormalised outputs are unchanged (PopArt, the reference's use_popart).

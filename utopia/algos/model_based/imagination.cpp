@@ -2,21 +2,10 @@
 
 #include <torch/torch.h>
 
+#include "modules/agent_id.h"
+#include "utopia/algos/ppo/masks.h"
+
 namespace utopia::algos {
-
-namespace {
-constexpr double kMaskedLogit = -1e10;
-}
-
-torch::Tensor actor_inputs_with_id(const torch::Tensor& observations) {
-  const int64_t n = observations.size(-2);
-  std::vector<int64_t> view(static_cast<size_t>(observations.dim()), 1),
-      size = observations.sizes().vec();
-  view[view.size() - 2] = n;
-  view.back() = n;
-  size.back() = n;
-  return torch::cat({observations, torch::eye(n).view(view).expand(size)}, -1);
-}
 
 ImaginedBatch imagine(WorldModel& wm, modules::PolicyNet& actor, const ImaginationStart& start,
                       const ImaginationOptions& o, at::Generator& gen) {
@@ -27,13 +16,12 @@ ImaginedBatch imagine(WorldModel& wm, modules::PolicyNet& actor, const Imaginati
   std::vector<torch::Tensor> feats, inputs, blocked, acts, logps, rewards, terms, alives;
   for (int64_t k = 0; k < o.horizon; ++k) {
     auto feat = wm->features(deter, stoch);
-    auto in = actor_inputs_with_id(wm->decode(feat));
+    auto in = modules::append_agent_id(wm->decode(feat));
     auto available = torch::sigmoid(wm->avail_logits(feat, prev)) > o.avail_threshold;
     auto none = available.any(-1, /*keepdim=*/true).logical_not();
     auto unavailable = available.logical_or(none).logical_not();  // none predicted: all allowed
-    auto logits =
-        std::get<0>(actor->forward(in, torch::Tensor())).masked_fill(unavailable, kMaskedLogit);
-    auto log_probs = torch::log_softmax(logits, -1);
+    auto log_probs =
+        masked_log_softmax(std::get<0>(actor->forward(in, torch::Tensor())), unavailable);
     auto u = torch::rand(log_probs.sizes(), gen).clamp(1e-10, 1.0 - 1e-7);
     auto action = (log_probs - (-u.log()).log()).argmax(-1);  // Gumbel-max
     auto one_hot = one_hot_actions(action, a);

@@ -38,9 +38,6 @@ struct ImaginationOptions {
   double avail_threshold = 0.5;
 };
 
-// Actor inputs: decoded observations [..., N, O] -> [..., N, O+N] with the agent id.
-torch::Tensor actor_inputs_with_id(const torch::Tensor& observations);
-
 ImaginedBatch imagine(WorldModel& world_model, modules::PolicyNet& actor,
                       const ImaginationStart& start, const ImaginationOptions& options,
                       at::Generator& generator);

@@ -10,17 +10,17 @@
 #include <ATen/CPUGeneratorImpl.h>
 #include <torch/torch.h>
 
+#include "modules/agent_id.h"
 #include "utopia/algos/action_sampling.h"
-#include "utopia/algos/mappo/gae.h"
-#include "utopia/algos/mappo/mappo.h"
-#include "utopia/algos/mappo/ppo_loss.h"
+#include "utopia/algos/ppo/gae.h"
+#include "utopia/algos/ppo/masks.h"
+#include "utopia/algos/ppo/ppo_update.h"
 #include "utopia/algos/serialize.h"
 
 namespace utopia::algos {
 
 namespace {
 
-constexpr double kMaskedLogit = -1e10;
 constexpr uint64_t kGreedySeed = 0x5eed;
 
 using Clock = std::chrono::steady_clock;
@@ -40,13 +40,6 @@ std::vector<int64_t> agent_types(const envs::EnvSpec& spec) {
     types.push_back(it->second);
   }
   return types;  // empty: one type per agent id
-}
-
-torch::Tensor masked_normalize(const torch::Tensor& x, const torch::Tensor& mask) {
-  auto count = mask.sum().clamp_min(1.0);
-  auto mean = (x * mask).sum() / count;
-  auto var = ((x - mean) * mask).pow(2).sum() / count;
-  return (x - mean) / (var.sqrt() + 1e-5);
 }
 
 }  // namespace
@@ -69,14 +62,18 @@ ModelBased::ModelBased(const envs::EnvSpec& spec, ModelBasedOptions options, uin
   ps.n_actions = n_actions_;
   ps.global_context_dim = options_.diffusion.condition_on_global ? wc.deter : 0;
   ps.agent_type = agent_types(spec);
-  purifier_ = std::make_unique<Purifier>(options_, ps);
-  world_model_ = WorldModel(
-      wc, WorldModelShape{n_agents_, obs_dim_, n_actions_, options_.purifier == "shared_encoder"});
+  purifier_ = make_purifier(options_, ps);
+  world_model_ = WorldModel(wc, WorldModelShape{n_agents_, obs_dim_, n_actions_,
+                                                options_.purifier == PurifierKind::shared_encoder});
   const auto& b = options_.behaviour;
-  actor_ = modules::PolicyNet(
-      modules::PolicyNetOptions{obs_dim_ + n_agents_, n_actions_, b.hidden, false, true, 0.01});
-  critic_ = modules::PolicyNet(
-      modules::PolicyNetOptions{world_model_->rssm->feature_dim(), 1, b.hidden, false, true, 1.0});
+  actor_ = modules::PolicyNet(modules::PolicyNetOptions(obs_dim_ + n_agents_, n_actions_)
+                                  .hidden(b.hidden)
+                                  .recurrent(false)
+                                  .output_gain(0.01));
+  critic_ = modules::PolicyNet(modules::PolicyNetOptions(world_model_->rssm->feature_dim(), 1)
+                                   .hidden(b.hidden)
+                                   .recurrent(false)
+                                   .output_gain(1.0));
   value_norm_ = modules::ValueNormalizer();
   world_model_optimizer_ = std::make_unique<torch::optim::Adam>(
       world_model_->parameters(), torch::optim::AdamOptions(wc.lr).eps(1e-8));
@@ -91,7 +88,7 @@ ModelBased::ModelBased(const envs::EnvSpec& spec, ModelBasedOptions options, uin
 
 int64_t ModelBased::horizon() const {
   const auto& h = options_.horizon;
-  if (h.mode == "fixed") return h.fixed;
+  if (h.mode == HorizonMode::fixed) return h.fixed;
   if (error_ema_ < 0) return h.min;
   const double progress = std::clamp(1.0 - error_ema_ / h.error_scale, 0.0, 1.0);
   return h.min + static_cast<int64_t>(std::llround(progress * static_cast<double>(h.max - h.min)));
@@ -136,7 +133,7 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
     choose_masked_actions(uniform.data(), avail, e * n, n_actions_, true, rng_, probs_, actions);
   } else {
     auto logits =
-        std::get<0>(actor_->forward(actor_inputs_with_id(s_hat), torch::Tensor())).contiguous();
+        std::get<0>(actor_->forward(modules::append_agent_id(s_hat), torch::Tensor())).contiguous();
     choose_masked_actions(logits.data_ptr<float>(), avail, e * n, n_actions_, explore, rng_, probs_,
                           actions);
   }
@@ -149,12 +146,13 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
 void ModelBased::observe(const data::EpisodeBatch& batch) {
   if (batch.n_episodes != act_envs_)
     throw std::logic_error("ModelBased::observe: the batch does not match the envs acted in");
-  replay_.insert(batch);
+  // The side caches are indexed by the replay's slots: the replay says which it wrote.
+  const std::vector<int64_t> slots = replay_.insert(batch);
   // The context cache exists only when the purifier is conditioned on the model state
   // (3m: 5,000 episodes x 61 steps x 128 floats = 156 MB otherwise spent for nothing).
   const bool cached = options_.diffusion.condition_on_global;
   const int64_t deter = cached ? options_.world_model.deter : 0, capacity = replay_.capacity();
-  const int64_t rows_needed = std::min(capacity, inserted_ + batch.n_episodes);
+  const int64_t rows_needed = replay_.size();
   if (context_cache_.size(0) < rows_needed) {
     const int64_t grown = std::min(capacity, std::max(rows_needed, 2 * context_cache_.size(0)));
     context_cache_ = torch::cat(
@@ -165,7 +163,8 @@ void ModelBased::observe(const data::EpisodeBatch& batch) {
   std::vector<int64_t> valid_rows;
   const double gamma = options_.return_gamma;
   for (int64_t i = 0; i < batch.n_episodes; ++i) {
-    const int64_t slot = inserted_ % capacity, length = batch.length[static_cast<size_t>(i)];
+    const int64_t slot = slots[static_cast<size_t>(i)],
+                  length = batch.length[static_cast<size_t>(i)];
     if (cached)
       context_cache_[slot].copy_(blob(act_context_.data() + i * (limit_ + 1) * deter,
                                       {limit_ + 1, deter}, torch::kFloat32));
@@ -184,7 +183,6 @@ void ModelBased::observe(const data::EpisodeBatch& batch) {
     returns_cache_[slot].copy_(torch::tensor(g));
     for (int64_t t = 0; t <= length; ++t) valid_rows.push_back(i * (limit_ + 1) + t);
     new_slots_.push_back(slot);
-    ++inserted_;
   }
   auto obs = blob(batch.obs.data(), {batch.n_episodes * (limit_ + 1), n_agents_, obs_dim_},
                   torch::kFloat32);
@@ -352,7 +350,8 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
     torch::NoGradGuard no_grad;
     auto raw = std::get<0>(critic_->forward(ib.features, torch::Tensor())).squeeze(-1);  // [S, H+1]
     auto values = value_norm_->denormalize(raw);
-    advantages = gae_advantages(ib.reward, ib.terminated, ib.alive, values, b.gamma, b.gae_lambda);
+    advantages =
+        gae_advantages(ib.reward, ib.terminated, ib.alive, values, b.ppo.gamma, b.ppo.gae_lambda);
     returns = advantages + values.slice(1, 0, horizon_now);
     value_norm_->update(returns, ib.alive);
     m["imagination/return"] = (returns.select(1, 0)).mean().item<double>();
@@ -365,41 +364,37 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
     policy_mask = active_agent_mask(ib.unavailable.logical_not()) * ib.alive.unsqueeze(2);
   }
   m["imagination/horizon"] = static_cast<double>(horizon_now);
-  const bool ppo = b.algo == "ppo";
-  const int64_t s = ib.actions.size(0), epochs = ppo ? b.epochs : 1,
-                groups = ppo ? std::min(b.minibatches, s) : 1;
-  PpoLossOptions loss_options{ppo ? b.clip : 1e9, ppo ? b.clip : 1e9, 10.0};
-  MetricRow sums;
-  int64_t count = 0;
-  for (int64_t epoch = 0; epoch < epochs; ++epoch) {
+  // PPO, or Dreamer's actor-critic as its special case: one step on the whole batch,
+  // the ratio taken around the current policy and nothing clipped (REINFORCE).
+  const bool ppo = b.algo == BehaviourAlgo::ppo;
+  PpoData data;
+  data.actor_inputs = ib.actor_inputs;
+  data.unavailable = ib.unavailable;
+  data.actions = ib.actions;
+  if (ppo) data.old_log_probs = ib.log_probs;
+  data.advantages = advantages.unsqueeze(2).expand_as(ib.log_probs);
+  data.policy_mask = policy_mask;
+  data.critic_inputs = ib.features.slice(1, 0, horizon_now);
+  data.old_values = old_values;
+  data.returns = returns;
+  data.value_mask = ib.alive;
+  const int64_t s = ib.actions.size(0), groups = ppo ? std::min(b.ppo.num_mini_batch, s) : 1;
+  // Each epoch a permutation of the starts, cut into `groups` contiguous mini-batches.
+  auto mini_batches = [&](int64_t /*epoch*/) {
     auto order = torch::randperm(s, generator_, torch::kInt64);
-    for (int64_t g = 0; g < groups; ++g) {
-      auto idx = order.slice(0, g * s / groups, (g + 1) * s / groups);
-      auto logits =
-          std::get<0>(actor_->forward(ib.actor_inputs.index_select(0, idx), torch::Tensor()));
-      auto log_probs_all = torch::log_softmax(
-          logits.masked_fill(ib.unavailable.index_select(0, idx), kMaskedLogit), -1);
-      PpoLossInput in;
-      in.log_probs =
-          log_probs_all.gather(-1, ib.actions.index_select(0, idx).unsqueeze(-1)).squeeze(-1);
-      in.entropy = -(log_probs_all.exp() * log_probs_all).sum(-1);
-      in.old_log_probs = ppo ? ib.log_probs.index_select(0, idx) : in.log_probs.detach();
-      in.advantages = advantages.index_select(0, idx).unsqueeze(2).expand_as(in.log_probs);
-      in.policy_mask = policy_mask.index_select(0, idx);
-      in.values =
-          std::get<0>(critic_->forward(ib.features.index_select(0, idx).slice(1, 0, horizon_now),
-                                       torch::Tensor()))
-              .squeeze(-1);
-      in.old_values = old_values.index_select(0, idx);
-      in.returns = returns.index_select(0, idx);
-      in.value_mask = ib.alive.index_select(0, idx);
-      PpoLosses losses = ppo_losses(in, loss_options);
-      ppo_step(losses, *actor_, *actor_optimizer_, *critic_, *critic_optimizer_,
-               {b.entropy_coef, 1.0, b.grad_clip}, sums);
-      ++count;
-    }
-  }
-  for (const auto& [k, v] : sums) m[k] = v / static_cast<double>(count);
+    std::vector<torch::Tensor> out;
+    for (int64_t g = 0; g < groups; ++g)
+      out.push_back(order.slice(0, g * s / groups, (g + 1) * s / groups));
+    return out;
+  };
+  PpoUpdateOptions update_options;
+  update_options.epochs = ppo ? b.ppo.ppo_epochs : 1;
+  update_options.loss = ppo_loss_options(b.ppo);
+  if (!ppo) update_options.loss.clip = update_options.loss.value_clip = 1e9;
+  update_options.step = ppo_step_options(b.ppo);
+  for (const auto& [k, v] : ppo_update(data, actor_, *actor_optimizer_, critic_, *critic_optimizer_,
+                                       update_options, mini_batches))
+    m[k] = v;
   m["time/behaviour_ms"] = ms_since(t0);
   ++behaviour_updates_;
   return m;
@@ -420,7 +415,7 @@ std::vector<MetricRow> ModelBased::train(int64_t env_steps, int64_t /*episodes*/
   model_credit_ -= static_cast<double>(n_model);
   const auto n_behaviour = static_cast<int64_t>(std::floor(behaviour_credit_));
   behaviour_credit_ -= static_cast<double>(n_behaviour);
-  if (options_.horizon.mode == "dynamic") {
+  if (options_.horizon.mode == HorizonMode::dynamic) {
     auto t0 = Clock::now();
     update_horizon(new_slots_);
     MetricRow h;
@@ -470,12 +465,7 @@ std::vector<std::string> ModelBased::metric_names() const {
                                     "time/imagination_ms",
                                     "time/behaviour_ms",
                                     "time/horizon_eval_ms"};
-  if (purifier_->uses_diffusion() || options_.purifier == "vae_shared")
-    names.push_back("diffusion/loss");
-  if (options_.purifier == "guided_diffusion")
-    for (const char* n : {"guidance/transition_loss", "guidance/reward_loss", "guidance/value_loss",
-                          "guidance/split_loss", "guidance/mean_w_x"})
-      names.emplace_back(n);
+  for (const auto& name : purifier_->metric_names()) names.push_back(name);
   return names;
 }
 
@@ -509,12 +499,10 @@ void ModelBased::save(torch::serialize::OutputArchive& archive) const {
   archive.write("returns_cache", returns_cache_);
   write_rng(archive, "rng", rng_);
   archive.write("generator", generator_.get_state());
-  archive.write("counters",
-                torch::tensor({inserted_, last_env_steps_, model_updates_, behaviour_updates_},
-                              torch::kInt64));
-  archive.write("reals", torch::tensor({reward_sum_sq_, return_sum_sq_, reward_count_,
-                                        model_credit_, behaviour_credit_, error_ema_},
-                                       torch::kFloat64));
+  for (const auto& [name, value] : counters())
+    archive.write(name, torch::tensor(*value, torch::kInt64));
+  for (const auto& [name, value] : reals())
+    archive.write(name, torch::tensor(*value, torch::kFloat64));
 }
 
 void ModelBased::load(torch::serialize::InputArchive& archive) {
@@ -526,24 +514,36 @@ void ModelBased::load(torch::serialize::InputArchive& archive) {
   archive.read("context_cache", context_cache_);
   archive.read("returns_cache", returns_cache_);
   read_rng(archive, "rng", rng_);
-  torch::Tensor state, counters, reals;
+  torch::Tensor state;
   archive.read("generator", state);
   generator_.set_state(state);
-  archive.read("counters", counters);
-  archive.read("reals", reals);
-  auto c = counters.accessor<int64_t, 1>();
-  inserted_ = c[0];
-  last_env_steps_ = c[1];
-  model_updates_ = c[2];
-  behaviour_updates_ = c[3];
-  auto r = reals.accessor<double, 1>();
-  reward_sum_sq_ = r[0];
-  return_sum_sq_ = r[1];
-  reward_count_ = r[2];
-  model_credit_ = r[3];
-  behaviour_credit_ = r[4];
-  error_ema_ = r[5];
+  // A fresh tensor per key: reading into a defined tensor set_()s its storage and keeps
+  // its dtype.
+  for (const auto& [name, field] : counters()) {
+    torch::Tensor value;
+    archive.read(name, value);
+    *field = value.item<int64_t>();
+  }
+  for (const auto& [name, field] : reals()) {
+    torch::Tensor value;
+    archive.read(name, value);
+    *field = value.item<double>();
+  }
   new_slots_.clear();
+}
+
+std::vector<std::pair<std::string, int64_t*>> ModelBased::counters() const {
+  auto* self = const_cast<ModelBased*>(this);
+  return {{"last_env_steps", &self->last_env_steps_},
+          {"model_updates", &self->model_updates_},
+          {"behaviour_updates", &self->behaviour_updates_}};
+}
+
+std::vector<std::pair<std::string, double*>> ModelBased::reals() const {
+  auto* self = const_cast<ModelBased*>(this);
+  return {{"reward_sum_sq", &self->reward_sum_sq_},       {"return_sum_sq", &self->return_sum_sq_},
+          {"reward_count", &self->reward_count_},         {"model_credit", &self->model_credit_},
+          {"behaviour_credit", &self->behaviour_credit_}, {"error_ema", &self->error_ema_}};
 }
 
 std::vector<float> ModelBased::parameter_snapshot() const {

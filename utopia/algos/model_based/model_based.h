@@ -73,6 +73,10 @@ class ModelBased final : public Algorithm {
   MetricRow model_update(ImaginationStart& starts);
   MetricRow behaviour_update(const ImaginationStart& starts);
   void update_horizon(const std::vector<int64_t>& new_slots);
+  // The counters and running sums a checkpoint holds, by checkpoint key (non-const
+  // pointers: save() only reads through them).
+  std::vector<std::pair<std::string, int64_t*>> counters() const;
+  std::vector<std::pair<std::string, double*>> reals() const;
   // Non-const pointers: save() and parameter_snapshot() only read through them.
   std::vector<std::pair<std::string, torch::nn::Module*>> all_modules() const;
   std::vector<std::pair<std::string, torch::optim::Optimizer*>> all_optimizers() const;
@@ -93,7 +97,6 @@ class ModelBased final : public Algorithm {
   data::EpisodeBuffer replay_;
   torch::Tensor context_cache_;  // [capacity, T+1, deter]: h_t at acting time, refreshed by passes
   torch::Tensor returns_cache_;  // [capacity, T]: discounted returns (the guidance V target)
-  int64_t inserted_ = 0;         // episodes ever inserted (slot = inserted % capacity)
   std::vector<int64_t> new_slots_;
   double reward_sum_sq_ = 0, return_sum_sq_ = 0, reward_count_ = 0;  // guidance target scales
   double model_credit_ = 0, behaviour_credit_ = 0;

@@ -5,13 +5,31 @@
 
 namespace utopia::algos {
 
+namespace {
+
+const std::vector<std::pair<std::string, PurifierKind>>& purifier_names() {
+  static const std::vector<std::pair<std::string, PurifierKind>> names = {
+      {"guided_diffusion", PurifierKind::guided_diffusion},
+      {"diffusion", PurifierKind::diffusion},
+      {"vae_shared", PurifierKind::vae_shared},
+      {"shared_encoder", PurifierKind::shared_encoder},
+      {"identity", PurifierKind::identity}};
+  return names;
+}
+
+}  // namespace
+
+const char* to_string(PurifierKind kind) {
+  for (const auto& [name, value] : purifier_names())
+    if (value == kind) return name.c_str();
+  return "?";
+}
+
 ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& name) {
   ModelBasedOptions o;
-  if (name == "dreamer_ma") o.purifier = "shared_encoder";
-  o.purifier =
-      c.choice("purifier", o.purifier,
-               {"guided_diffusion", "diffusion", "vae_shared", "shared_encoder", "identity"});
-  if (o.purifier == "diffusion") o.guidance.scale = 0.0;
+  if (name == "dreamer_ma") o.purifier = PurifierKind::shared_encoder;
+  o.purifier = c.enum_choice("purifier", o.purifier, purifier_names());
+  if (o.purifier == PurifierKind::diffusion) o.guidance.scale = 0.0;
   o.prefill_steps = c.integer("prefill_steps", o.prefill_steps, 0);
   o.model_updates_per_step = c.real("model_updates_per_step", o.model_updates_per_step, 0.0, 1e4);
   o.behaviour_updates_per_step =
@@ -20,16 +38,21 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   o.return_gamma = c.real("return_gamma", o.return_gamma, 0.0, 1.0);
   o.vae_latent = c.integer("vae_latent", o.vae_latent, 1, 4096);
   o.vae_beta = c.real("vae_beta", o.vae_beta, 0.0);
+  o.vae_lr = c.real("vae_lr", o.vae_lr, 1e-8, 1.0);
 
   auto d = c.section("diffusion");
   o.diffusion.steps = d.integer("steps", o.diffusion.steps, 1, 10000);
-  o.diffusion.schedule = d.choice("schedule", o.diffusion.schedule, {"cosine", "linear"});
+  o.diffusion.schedule = d.enum_choice(
+      "schedule", o.diffusion.schedule,
+      {{"cosine", modules::BetaSchedule::cosine}, {"linear", modules::BetaSchedule::linear}});
   o.diffusion.purify_from = d.integer("purify_from", o.diffusion.purify_from, 1, 10000);
   if (o.diffusion.purify_from > o.diffusion.steps)
     throw ConfigError(d.key_path("purify_from") + ": must be at most diffusion.steps (" +
                       std::to_string(o.diffusion.steps) + "), got " +
                       std::to_string(o.diffusion.purify_from));
-  o.diffusion.sampler = d.choice("sampler", o.diffusion.sampler, {"ddpm", "ddim"});
+  o.diffusion.sampler =
+      d.enum_choice("sampler", o.diffusion.sampler,
+                    {{"ddpm", DiffusionSampler::ddpm}, {"ddim", DiffusionSampler::ddim}});
   o.diffusion.ddim_steps = d.integer("ddim_steps", o.diffusion.ddim_steps, 1, 10000);
   const int64_t width0 = d.integer("width", o.diffusion.widths[0], 2, 4096);
   const int64_t depth = d.integer("depth", static_cast<int64_t>(o.diffusion.widths.size()), 1, 6);
@@ -42,7 +65,9 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
 
   auto g = c.section("guidance");
   o.guidance.scale = g.real("scale", o.guidance.scale, 0.0, 1e6);
-  o.guidance.step = g.choice("step", o.guidance.step, {"first_order", "exact"});
+  o.guidance.step =
+      g.enum_choice("step", o.guidance.step,
+                    {{"first_order", GuidanceStep::first_order}, {"exact", GuidanceStep::exact}});
   o.guidance.beta = g.real("beta", o.guidance.beta, 0.0);
   o.guidance.hidden = g.integer("hidden", o.guidance.hidden, 1, 4096);
   o.guidance.lr = g.real("lr", o.guidance.lr, 1e-8, 1.0);
@@ -62,14 +87,16 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   m.kl_dynamics = w.real("kl_dynamics", m.kl_dynamics, 0.0);
   m.kl_representation = w.real("kl_representation", m.kl_representation, 0.0);
   m.free_bits = w.real("free_bits", m.free_bits, 0.0);
-  m.reward_head = w.choice("reward_head", m.reward_head, {"two_hot", "mse"});
+  m.reward_head = w.enum_choice("reward_head", m.reward_head,
+                                {{"two_hot", RewardHead::two_hot}, {"mse", RewardHead::mse}});
   m.lr = w.real("lr", m.lr, 1e-8, 1.0);
   m.grad_clip = w.real("grad_clip", m.grad_clip, 0.0);
   m.batch_size = w.integer("batch_size", m.batch_size, 1, 4096);
   m.eval_error_ema = w.real("eval_error_ema", m.eval_error_ema, 0.0, 1.0);
 
   auto h = c.section("horizon");
-  o.horizon.mode = h.choice("mode", o.horizon.mode, {"dynamic", "fixed"});
+  o.horizon.mode = h.enum_choice(
+      "mode", o.horizon.mode, {{"dynamic", HorizonMode::dynamic}, {"fixed", HorizonMode::fixed}});
   o.horizon.min = h.integer("min", o.horizon.min, 1, 10000);
   o.horizon.max = h.integer("max", o.horizon.max, o.horizon.min, 10000);
   o.horizon.fixed = h.integer("fixed", o.horizon.fixed, 1, 10000);
@@ -77,18 +104,13 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
 
   auto b = c.section("behaviour");
   auto& p = o.behaviour;
-  p.algo = b.choice("algo", p.algo, {"ppo", "actor_critic"});
+  p.algo = b.enum_choice(
+      "algo", p.algo, {{"ppo", BehaviourAlgo::ppo}, {"actor_critic", BehaviourAlgo::actor_critic}});
   p.starts = b.integer("starts", p.starts, 1, 1 << 20);
-  p.epochs = b.integer("epochs", p.epochs, 1, 1000);
-  p.minibatches = b.integer("minibatches", p.minibatches, 1, 4096);
-  p.clip = b.real("clip", p.clip, 0.0, 10.0);
-  p.entropy_coef = b.real("entropy_coef", p.entropy_coef, 0.0, 10.0);
-  p.gamma = b.real("gamma", p.gamma, 0.0, 1.0);
-  p.gae_lambda = b.real("gae_lambda", p.gae_lambda, 0.0, 1.0);
+  p.ppo = parse_ppo_options(b, p.ppo);
   p.lr = b.real("lr", p.lr, 1e-8, 1.0);
   p.critic_lr = b.real("critic_lr", p.critic_lr, 1e-8, 1.0);
   p.hidden = b.integer("hidden", p.hidden, 1, 4096);
-  p.grad_clip = b.real("grad_clip", p.grad_clip, 0.0);
   p.avail_threshold = b.real("avail_threshold", p.avail_threshold, 0.0, 1.0);
   return o;
 }

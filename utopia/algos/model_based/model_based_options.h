@@ -9,17 +9,44 @@
 #include <string>
 #include <vector>
 
+#include "modules/diffusion_schedule.h"
+#include "utopia/algos/ppo/ppo_options.h"
+
 namespace utopia {
 class ConfigReader;
 }
 
 namespace utopia::algos {
 
+// The config's string switches, parsed once into these.
+enum class PurifierKind {
+  guided_diffusion,  // UTOPIA
+  diffusion,         // the no-guidance ablation
+  vae_shared,        // a VAE shared by agents
+  shared_encoder,    // Dreamer-MA: no purification, a per-agent encoder in the world model
+  identity,          // no purification, one encoder of the joint observation
+};
+enum class DiffusionSampler { ddpm, ddim };
+enum class GuidanceStep {
+  first_order,  // mu + s Sigma g(mu)
+  exact,        // mu / (1 + 2 s w Sigma)
+};
+enum class RewardHead {
+  two_hot,  // symlog two-hot bins (DreamerV3)
+  mse,
+};
+enum class HorizonMode { dynamic, fixed };
+enum class BehaviourAlgo {
+  ppo,
+  actor_critic,  // Dreamer-style REINFORCE on lambda-returns
+};
+const char* to_string(PurifierKind kind);
+
 struct DiffusionConfig {
-  int64_t steps = 20;               // D
-  std::string schedule = "cosine";  // "cosine" | "linear"
-  int64_t purify_from = 5;          // d*: the real observation is noised to this step
-  std::string sampler = "ddpm";     // "ddpm" | "ddim" (deterministic, ddim_steps jumps)
+  int64_t steps = 20;  // D
+  modules::BetaSchedule schedule = modules::BetaSchedule::cosine;
+  int64_t purify_from = 5;  // d*: the real observation is noised to this step
+  DiffusionSampler sampler = DiffusionSampler::ddpm;  // ddim: deterministic, ddim_steps jumps
   int64_t ddim_steps = 3;
   std::vector<int64_t> widths = {128, 64};
   // Context includes the RSSM state h_t (else own last action and id only). On by default:
@@ -32,8 +59,7 @@ struct DiffusionConfig {
 
 struct GuidanceConfig {
   double scale = 10.0;
-  std::string step =
-      "first_order";   // "first_order": mu + s Sigma g(mu) | "exact": mu / (1 + 2 s w Sigma)
+  GuidanceStep step = GuidanceStep::first_order;
   double beta = 1e-2;  // bottleneck on sum_f w_x[f]
   int64_t hidden = 128;
   double lr = 1e-3;        // predictors
@@ -52,7 +78,7 @@ struct WorldModelConfig {
   double kl_dynamics = 0.5;
   double kl_representation = 0.1;
   double free_bits = 1.0;
-  std::string reward_head = "two_hot";  // "two_hot" (symlog) | "mse"
+  RewardHead reward_head = RewardHead::two_hot;
   double lr = 3e-4;
   double grad_clip = 1000.0;
   int64_t batch_size = 16;  // episodes per world-model step (whole episodes, cut to the longest)
@@ -60,7 +86,7 @@ struct WorldModelConfig {
 };
 
 struct HorizonConfig {
-  std::string mode = "dynamic";  // "dynamic" | "fixed"
+  HorizonMode mode = HorizonMode::dynamic;
   int64_t min = 5;
   int64_t max = 50;
   int64_t fixed = 15;
@@ -69,26 +95,28 @@ struct HorizonConfig {
   double error_scale = 0.5;
 };
 
+// The behaviour phase's PPO defaults: 4 epochs x 4 mini-batches over imagined starts.
+inline PpoOptions behaviour_ppo_defaults() {
+  PpoOptions p;
+  p.ppo_epochs = 4;
+  p.num_mini_batch = 4;
+  return p;
+}
+
 struct BehaviourConfig {
-  std::string algo = "ppo";  // "ppo" | "actor_critic" (Dreamer-style REINFORCE on lambda-returns)
-  int64_t starts = 256;      // imagined trajectories per behaviour phase
-  int64_t epochs = 4;
-  int64_t minibatches = 4;
-  double clip = 0.2;
-  double entropy_coef = 1e-2;
-  double gamma = 0.99;
-  double gae_lambda = 0.95;
+  BehaviourAlgo algo = BehaviourAlgo::ppo;
+  int64_t starts = 256;  // imagined trajectories per behaviour phase
+  // Epochs, mini-batches, clipping, losses, GAE (MAPPO's keys). actor_critic: one step,
+  // no clipping.
+  PpoOptions ppo = behaviour_ppo_defaults();
   double lr = 5e-4;
   double critic_lr = 5e-4;
   int64_t hidden = 128;
-  double grad_clip = 10.0;
   double avail_threshold = 0.5;  // predicted availability above this is available
 };
 
 struct ModelBasedOptions {
-  // "guided_diffusion" (UTOPIA) | "diffusion" (no guidance) | "vae_shared" |
-  // "shared_encoder" (Dreamer-MA: per-agent shared encoder, no purification) | "identity".
-  std::string purifier = "guided_diffusion";
+  PurifierKind purifier = PurifierKind::guided_diffusion;
   DiffusionConfig diffusion;
   GuidanceConfig guidance;
   WorldModelConfig world_model;
@@ -96,6 +124,7 @@ struct ModelBasedOptions {
   BehaviourConfig behaviour;
   int64_t vae_latent = 16;  // vae_shared: latent size per agent
   double vae_beta = 1.0;
+  double vae_lr = 1e-3;
   int64_t prefill_steps = 5000;            // uniform random actions before learning starts
   double model_updates_per_step = 0.0625;  // world-model (+ diffusion, guidance) steps per env step
   double behaviour_updates_per_step = 0.0625;  // behaviour phases per env step

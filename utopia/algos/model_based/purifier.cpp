@@ -5,6 +5,7 @@
 
 #include <torch/torch.h>
 
+#include "modules/agent_id.h"
 #include "modules/guided_sampling.h"
 
 namespace utopia::algos {
@@ -38,85 +39,118 @@ torch::Tensor ObsNormalizerImpl::normalize(const torch::Tensor& obs) const {
 }
 
 Purifier::Purifier(const ModelBasedOptions& options, PurifierShape shape)
-    : options_(options),
-      shape_(shape),
-      schedule_(options.diffusion.steps, modules::parse_beta_schedule(options.diffusion.schedule)) {
-  normalizer_ = ObsNormalizer(shape.n_agents, shape.obs_dim, shape.agent_type);
-  const int64_t context_dim = shape.n_actions + shape.n_agents + shape.global_context_dim;
-  if (uses_diffusion()) {
-    modules::UNetMlpOptions u;
-    u.data_dim = shape.obs_dim;
-    u.context_dim = context_dim;
-    u.widths = options.diffusion.widths;
-    denoiser_ = modules::UNetMlpDenoiser(u);
-    denoiser_optimizer_ = std::make_unique<torch::optim::Adam>(
-        denoiser_->parameters(), torch::optim::AdamOptions(options.diffusion.lr));
-  }
-  if (options.purifier == "guided_diffusion") {
-    modules::GuidanceModelOptions g;
-    g.n_agents = shape.n_agents;
-    g.obs_dim = shape.obs_dim;
-    g.n_actions = shape.n_actions;
-    g.agent_type = shape.agent_type;
-    g.hidden = options.guidance.hidden;
-    g.beta = options.guidance.beta;
-    guidance_ = modules::GuidanceModel(g);
-    predictor_optimizer_ = std::make_unique<torch::optim::Adam>(
-        guidance_->predictor_parameters(), torch::optim::AdamOptions(options.guidance.lr));
-    split_optimizer_ = std::make_unique<torch::optim::Adam>(
-        guidance_->split_parameters(), torch::optim::AdamOptions(options.guidance.split_lr));
-  }
-  if (options.purifier == "vae_shared") {
-    const int64_t h = options.world_model.hidden, o = shape.obs_dim, l = options.vae_latent;
-    vae_encoder_ = modules::Mlp(modules::MlpOptions{o, 2 * l, h, 2, true, false});
-    vae_decoder_ = modules::Mlp(modules::MlpOptions{l, o, h, 2, true, false});
-    std::vector<torch::Tensor> p = vae_encoder_->parameters();
-    for (auto& q : vae_decoder_->parameters()) p.push_back(q);
-    denoiser_optimizer_ =
-        std::make_unique<torch::optim::Adam>(p, torch::optim::AdamOptions(options.diffusion.lr));
-  }
+    : options_(options), shape_(std::move(shape)) {
+  normalizer_ = ObsNormalizer(shape_.n_agents, shape_.obs_dim, shape_.agent_type);
 }
-
-bool Purifier::uses_diffusion() const {
-  return options_.purifier == "guided_diffusion" || options_.purifier == "diffusion";
-}
-
-double Purifier::guidance_scale() const { return guidance_ ? options_.guidance.scale : 0.0; }
 
 torch::Tensor Purifier::context(const torch::Tensor& prev_action_one_hot,
                                 const torch::Tensor& global) const {
   const int64_t r = prev_action_one_hot.size(0), n = shape_.n_agents;
-  std::vector<torch::Tensor> parts = {prev_action_one_hot,
-                                      torch::eye(n).unsqueeze(0).expand({r, n, n})};
+  std::vector<torch::Tensor> parts = {prev_action_one_hot, modules::agent_id_one_hot({r}, n)};
   if (shape_.global_context_dim > 0) parts.push_back(global.unsqueeze(1).expand({r, n, -1}));
   return torch::cat(parts, 2);
 }
 
 torch::Tensor Purifier::purify(const torch::Tensor& x0, const torch::Tensor& context,
-                               at::Generator& generator) {
+                               at::Generator& generator, int64_t /*purify_from*/, double /*scale*/,
+                               bool /*exact*/) {
+  return purify(x0, context, generator);
+}
+
+MetricRow Purifier::train_step(const torch::Tensor& /*x0*/, const torch::Tensor& /*context*/,
+                               const modules::GuidanceBatch& /*guidance*/,
+                               at::Generator& /*generator*/) {
+  return {};
+}
+
+std::vector<std::pair<std::string, torch::nn::Module*>> Purifier::modules() {
+  return {{"normalizer", normalizer_.get()}};
+}
+
+torch::Tensor IdentityPurifier::purify(const torch::Tensor& x0, const torch::Tensor& /*context*/,
+                                       at::Generator& /*generator*/) {
+  return x0;
+}
+
+VaePurifier::VaePurifier(const ModelBasedOptions& options, PurifierShape shape)
+    : Purifier(options, std::move(shape)) {
+  const int64_t h = options.world_model.hidden, o = shape_.obs_dim, l = options.vae_latent;
+  encoder_ = modules::Mlp(modules::MlpOptions(o, 2 * l).hidden(h));
+  decoder_ = modules::Mlp(modules::MlpOptions(l, o).hidden(h));
+  std::vector<torch::Tensor> p = encoder_->parameters();
+  for (auto& q : decoder_->parameters()) p.push_back(q);
+  optimizer_ = std::make_unique<torch::optim::Adam>(p, torch::optim::AdamOptions(options.vae_lr));
+}
+
+torch::Tensor VaePurifier::purify(const torch::Tensor& x0, const torch::Tensor& /*context*/,
+                                  at::Generator& /*generator*/) {
+  torch::NoGradGuard no_grad;
+  return decoder_->forward(encoder_->forward(x0).chunk(2, -1)[0]);
+}
+
+MetricRow VaePurifier::train_step(const torch::Tensor& x0, const torch::Tensor& /*context*/,
+                                  const modules::GuidanceBatch& /*guidance*/, at::Generator& gen) {
+  auto rows = x0.reshape({x0.size(0) * x0.size(1), x0.size(2)});
+  auto stats = encoder_->forward(rows).chunk(2, 1);
+  auto log_var = stats[1].clamp(-10.0, 10.0);
+  auto z = stats[0] + (0.5 * log_var).exp() * torch::randn(stats[0].sizes(), gen, rows.options());
+  auto recon = (decoder_->forward(z) - rows).pow(2).sum(1).mean();
+  auto kl = (0.5 * (stats[0].pow(2) + log_var.exp() - 1 - log_var)).sum(1).mean();
+  auto loss = recon + options_.vae_beta * kl;
+  optimizer_->zero_grad();
+  loss.backward();
+  optimizer_->step();
+  return {{"diffusion/loss", loss.item<double>()}};
+}
+
+std::vector<std::pair<std::string, torch::nn::Module*>> VaePurifier::modules() {
+  auto out = Purifier::modules();
+  out.emplace_back("vae_encoder", encoder_.get());
+  out.emplace_back("vae_decoder", decoder_.get());
+  return out;
+}
+
+std::vector<std::pair<std::string, torch::optim::Optimizer*>> VaePurifier::optimizers() {
+  return {{"vae_optimizer", optimizer_.get()}};
+}
+
+DiffusionPurifier::DiffusionPurifier(const ModelBasedOptions& options, PurifierShape shape)
+    : Purifier(options, std::move(shape)),
+      schedule_(options.diffusion.steps, options.diffusion.schedule) {
+  modules::UNetMlpOptions u;
+  u.data_dim = shape_.obs_dim;
+  u.context_dim = shape_.n_actions + shape_.n_agents + shape_.global_context_dim;
+  u.widths = options.diffusion.widths;
+  denoiser_ = modules::UNetMlpDenoiser(u);
+  denoiser_optimizer_ = std::make_unique<torch::optim::Adam>(
+      denoiser_->parameters(), torch::optim::AdamOptions(options.diffusion.lr));
+}
+
+torch::Tensor DiffusionPurifier::noise_weight(int64_t rows) const {
+  return torch::zeros({rows * shape_.n_agents, shape_.obs_dim});
+}
+
+torch::Tensor DiffusionPurifier::purify(const torch::Tensor& x0, const torch::Tensor& context,
+                                        at::Generator& generator) {
   return purify(x0, context, generator, options_.diffusion.purify_from, guidance_scale(),
                 exact_guidance());
 }
 
-torch::Tensor Purifier::purify(const torch::Tensor& x0, const torch::Tensor& context,
-                               at::Generator& generator, int64_t purify_from, double scale,
-                               bool exact) {
+torch::Tensor DiffusionPurifier::purify(const torch::Tensor& x0, const torch::Tensor& context,
+                                        at::Generator& generator, int64_t purify_from, double scale,
+                                        bool exact) {
   torch::NoGradGuard no_grad;
-  if (options_.purifier == "vae_shared")
-    return vae_decoder_->forward(vae_encoder_->forward(x0).chunk(2, -1)[0]);
-  if (!uses_diffusion()) return x0;
   const int64_t r = x0.size(0), n = x0.size(1), o = x0.size(2);
   auto rows = x0.reshape({r * n, o});
   auto ctx = context.reshape({r * n, context.size(2)});
-  auto nw =
-      guidance_ ? guidance_->noise_weight().detach().repeat({r, 1}) : torch::zeros({r * n, o});
+  auto nw = noise_weight(r);
   auto eps = torch::randn(rows.sizes(), generator, rows.options());
   auto start = torch::full({r * n}, purify_from, torch::kInt64);
   auto x = schedule_.q_sample(rows, start, eps);
   modules::GuidedSamplingOptions g;
   g.scale = scale;
   g.exact = exact;
-  g.ddim = options_.diffusion.sampler == "ddim";
+  g.ddim = options_.diffusion.sampler == DiffusionSampler::ddim;
   g.ddim_steps = options_.diffusion.ddim_steps;
   auto eps_fn = [&](const torch::Tensor& xd, int64_t d) {
     return denoiser_->forward(xd, torch::full({xd.size(0)}, d, torch::kInt64), ctx);
@@ -125,76 +159,111 @@ torch::Tensor Purifier::purify(const torch::Tensor& x0, const torch::Tensor& con
   return x.view({r, n, o});
 }
 
-MetricRow Purifier::train_step(const torch::Tensor& x0, const torch::Tensor& context,
-                               const modules::GuidanceBatch& guidance, at::Generator& gen) {
-  MetricRow m;
+MetricRow DiffusionPurifier::train_step(const torch::Tensor& x0, const torch::Tensor& context,
+                                        const modules::GuidanceBatch& /*guidance*/,
+                                        at::Generator& gen) {
   const int64_t r = x0.size(0), n = x0.size(1), o = x0.size(2);
   auto rows = x0.reshape({r * n, o});
-  if (uses_diffusion()) {
-    auto ctx = context.reshape({r * n, context.size(2)});
-    auto d = torch::randint(1, schedule_.steps() + 1, {r * n}, gen, torch::kInt64);
-    auto eps = torch::randn(rows.sizes(), gen, rows.options());
-    auto predicted = denoiser_->forward(schedule_.q_sample(rows, d, eps), d, ctx);
-    auto loss = (predicted - eps).pow(2).sum(1).mean();
-    denoiser_optimizer_->zero_grad();
-    loss.backward();
-    denoiser_optimizer_->step();
-    m["diffusion/loss"] = loss.item<double>();
-  }
-  if (vae_encoder_) {
-    auto stats = vae_encoder_->forward(rows).chunk(2, 1);
-    auto log_var = stats[1].clamp(-10.0, 10.0);
-    auto z = stats[0] + (0.5 * log_var).exp() * torch::randn(stats[0].sizes(), gen, rows.options());
-    auto recon = (vae_decoder_->forward(z) - rows).pow(2).sum(1).mean();
-    auto kl = (0.5 * (stats[0].pow(2) + log_var.exp() - 1 - log_var)).sum(1).mean();
-    auto loss = recon + options_.vae_beta * kl;
-    denoiser_optimizer_->zero_grad();
-    loss.backward();
-    denoiser_optimizer_->step();
-    m["diffusion/loss"] = loss.item<double>();
-  }
-  if (guidance_) {
-    auto losses = guidance_->losses(guidance);
-    // Both backward passes before either step: the split's graph holds the predictors'
-    // weights, which a step would modify in place.
-    split_optimizer_->zero_grad();
-    losses.split.backward();
-    predictor_optimizer_->zero_grad();  // the split loss must not train the predictors
-    losses.predictors.backward();
-    split_optimizer_->step();
-    predictor_optimizer_->step();
-    m["guidance/transition_loss"] = losses.transition;
-    m["guidance/reward_loss"] = losses.reward;
-    m["guidance/value_loss"] = losses.value;
-    m["guidance/split_loss"] = losses.split.item<double>();
-    m["guidance/mean_w_x"] = guidance_->agent_weights().select(2, 0).mean().item<double>();
-  }
+  auto ctx = context.reshape({r * n, context.size(2)});
+  auto d = torch::randint(1, schedule_.steps() + 1, {r * n}, gen, torch::kInt64);
+  auto eps = torch::randn(rows.sizes(), gen, rows.options());
+  auto predicted = denoiser_->forward(schedule_.q_sample(rows, d, eps), d, ctx);
+  auto loss = (predicted - eps).pow(2).sum(1).mean();
+  denoiser_optimizer_->zero_grad();
+  loss.backward();
+  denoiser_optimizer_->step();
+  return {{"diffusion/loss", loss.item<double>()}};
+}
+
+std::vector<std::pair<std::string, torch::nn::Module*>> DiffusionPurifier::modules() {
+  auto out = Purifier::modules();
+  out.emplace_back("denoiser", denoiser_.get());
+  return out;
+}
+
+std::vector<std::pair<std::string, torch::optim::Optimizer*>> DiffusionPurifier::optimizers() {
+  return {{"denoiser_optimizer", denoiser_optimizer_.get()}};
+}
+
+GuidedDiffusionPurifier::GuidedDiffusionPurifier(const ModelBasedOptions& options,
+                                                 PurifierShape shape)
+    : DiffusionPurifier(options, std::move(shape)) {
+  modules::GuidanceModelOptions g;
+  g.n_agents = shape_.n_agents;
+  g.obs_dim = shape_.obs_dim;
+  g.n_actions = shape_.n_actions;
+  g.agent_type = shape_.agent_type;
+  g.hidden = options.guidance.hidden;
+  g.beta = options.guidance.beta;
+  guidance_ = modules::GuidanceModel(g);
+  predictor_optimizer_ = std::make_unique<torch::optim::Adam>(
+      guidance_->predictor_parameters(), torch::optim::AdamOptions(options.guidance.lr));
+  split_optimizer_ = std::make_unique<torch::optim::Adam>(
+      guidance_->split_parameters(), torch::optim::AdamOptions(options.guidance.split_lr));
+}
+
+torch::Tensor GuidedDiffusionPurifier::noise_weight(int64_t rows) const {
+  return guidance_->noise_weight().detach().repeat({rows, 1});
+}
+
+MetricRow GuidedDiffusionPurifier::train_step(const torch::Tensor& x0, const torch::Tensor& context,
+                                              const modules::GuidanceBatch& guidance,
+                                              at::Generator& gen) {
+  MetricRow m = DiffusionPurifier::train_step(x0, context, guidance, gen);
+  auto losses = guidance_->losses(guidance);
+  // Both backward passes before either step: the split's graph holds the predictors'
+  // weights, which a step would modify in place.
+  split_optimizer_->zero_grad();
+  losses.split.backward();
+  predictor_optimizer_->zero_grad();  // the split loss must not train the predictors
+  losses.predictors.backward();
+  split_optimizer_->step();
+  predictor_optimizer_->step();
+  m["guidance/transition_loss"] = losses.transition;
+  m["guidance/reward_loss"] = losses.reward;
+  m["guidance/value_loss"] = losses.value;
+  m["guidance/split_loss"] = losses.split.item<double>();
+  m["guidance/mean_w_x"] = guidance_->agent_weights().select(2, 0).mean().item<double>();
   return m;
 }
 
-torch::Tensor Purifier::split_weights() const {
-  if (!guidance_) return torch::Tensor();
+std::vector<std::string> GuidedDiffusionPurifier::metric_names() const {
+  return {"diffusion/loss",      "guidance/transition_loss", "guidance/reward_loss",
+          "guidance/value_loss", "guidance/split_loss",      "guidance/mean_w_x"};
+}
+
+torch::Tensor GuidedDiffusionPurifier::split_weights() const {
   torch::NoGradGuard no_grad;
   return guidance_->agent_weights().detach().clone();
 }
 
-std::vector<std::pair<std::string, torch::nn::Module*>> Purifier::modules() {
-  std::vector<std::pair<std::string, torch::nn::Module*>> out = {{"normalizer", normalizer_.get()}};
-  if (denoiser_) out.emplace_back("denoiser", denoiser_.get());
-  if (guidance_) out.emplace_back("guidance", guidance_.get());
-  if (vae_encoder_) {
-    out.emplace_back("vae_encoder", vae_encoder_.get());
-    out.emplace_back("vae_decoder", vae_decoder_.get());
-  }
+std::vector<std::pair<std::string, torch::nn::Module*>> GuidedDiffusionPurifier::modules() {
+  auto out = DiffusionPurifier::modules();
+  out.emplace_back("guidance", guidance_.get());
   return out;
 }
 
-std::vector<std::pair<std::string, torch::optim::Optimizer*>> Purifier::optimizers() {
-  std::vector<std::pair<std::string, torch::optim::Optimizer*>> out;
-  if (denoiser_optimizer_) out.emplace_back("denoiser_optimizer", denoiser_optimizer_.get());
-  if (predictor_optimizer_) out.emplace_back("predictor_optimizer", predictor_optimizer_.get());
-  if (split_optimizer_) out.emplace_back("split_optimizer", split_optimizer_.get());
+std::vector<std::pair<std::string, torch::optim::Optimizer*>>
+GuidedDiffusionPurifier::optimizers() {
+  auto out = DiffusionPurifier::optimizers();
+  out.emplace_back("predictor_optimizer", predictor_optimizer_.get());
+  out.emplace_back("split_optimizer", split_optimizer_.get());
   return out;
+}
+
+std::unique_ptr<Purifier> make_purifier(const ModelBasedOptions& options, PurifierShape shape) {
+  switch (options.purifier) {
+    case PurifierKind::guided_diffusion:
+      return std::make_unique<GuidedDiffusionPurifier>(options, std::move(shape));
+    case PurifierKind::diffusion:
+      return std::make_unique<DiffusionPurifier>(options, std::move(shape));
+    case PurifierKind::vae_shared:
+      return std::make_unique<VaePurifier>(options, std::move(shape));
+    case PurifierKind::shared_encoder:
+    case PurifierKind::identity:
+      return std::make_unique<IdentityPurifier>(options, std::move(shape));
+  }
+  throw std::logic_error("make_purifier: unknown purifier kind");
 }
 
 }  // namespace utopia::algos

@@ -1,18 +1,16 @@
 // The observation purifier of UTOPIA and its ablations (section 3 of the design):
 // per-agent observations are normalised (running mean/std per feature, pooled per
-// agent type), then
-//   guided_diffusion: noised to step d* and denoised back with the guided reverse
-//                     process (first-order shift mu + s Sigma g(mu), or the exact
-//                     quadratic-purity posterior mu / (1 + 2 s w Sigma));
-//   diffusion:        the same without guidance (scale 0);
-//   vae_shared:       the reconstruction from the mean latent of a VAE shared by agents;
-//   shared_encoder, identity: the normalised observation itself (Dreamer-MA's encoder
-//                     lives in the world model).
+// agent type), then purified by one implementation per kind (PurifierKind):
+// GuidedDiffusionPurifier, DiffusionPurifier, VaePurifier, IdentityPurifier (identity
+// and shared_encoder, which differ only in the world model's encoder).
 // All calls are batched over rows x agents; sampling uses the caller's generator, so
 // two passes with copies of one generator draw the same noise.
 #pragma once
 
 #include <cstdint>
+#include <memory>
+#include <string>
+#include <utility>
 #include <vector>
 
 #include <ATen/core/Generator.h>
@@ -48,43 +46,120 @@ struct PurifierShape {
   std::vector<int64_t> agent_type;  // per agent (pooling of statistics and split weights)
 };
 
+// The interface of every purifier kind; make_purifier() builds the one the options name.
 class Purifier {
  public:
   Purifier(const ModelBasedOptions& options, PurifierShape shape);
+  virtual ~Purifier() = default;
 
-  bool uses_diffusion() const;
-  double guidance_scale() const;
   ObsNormalizer& normalizer() { return normalizer_; }
   // [R, N, A] one-hot last actions, [R, H] model state -> [R, N, context_dim]
   torch::Tensor context(const torch::Tensor& prev_action_one_hot,
                         const torch::Tensor& global) const;
   // x0 [R, N, O] normalised -> purified [R, N, O] (no gradients).
-  torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
-                       at::Generator& generator);
+  virtual torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
+                               at::Generator& generator) = 0;
   // The same with an explicit starting noise step, guidance scale and step rule
-  // (inspect-filter sweeps).
-  torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
-                       at::Generator& generator, int64_t purify_from, double scale, bool exact);
-  bool exact_guidance() const { return options_.guidance.step == "exact"; }
-  // One step of the diffusion (or VAE) and guidance losses on rows x0 [R, N, O].
-  MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
-                       const modules::GuidanceBatch& guidance, at::Generator& generator);
-  // [N, O, 3] split weights (w_x, w_y, w_z), detached.
-  torch::Tensor split_weights() const;
+  // (inspect-filter sweeps); kinds without diffusion ignore them.
+  virtual torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
+                               at::Generator& generator, int64_t purify_from, double scale,
+                               bool exact);
+  virtual double guidance_scale() const { return 0.0; }
+  virtual bool exact_guidance() const { return false; }
+  // One step of the kind's own losses on rows x0 [R, N, O] (none for identity).
+  virtual MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
+                               const modules::GuidanceBatch& guidance, at::Generator& generator);
+  // The names train_step() reports.
+  virtual std::vector<std::string> metric_names() const { return {}; }
+  // [N, O, 3] split weights (w_x, w_y, w_z), detached; undefined without guidance.
+  virtual torch::Tensor split_weights() const { return torch::Tensor(); }
 
   // Modules and optimisers by name, for checkpoints and digests.
-  std::vector<std::pair<std::string, torch::nn::Module*>> modules();
-  std::vector<std::pair<std::string, torch::optim::Optimizer*>> optimizers();
+  virtual std::vector<std::pair<std::string, torch::nn::Module*>> modules();
+  virtual std::vector<std::pair<std::string, torch::optim::Optimizer*>> optimizers() { return {}; }
 
- private:
+ protected:
   ModelBasedOptions options_;
   PurifierShape shape_;
-  modules::DiffusionSchedule schedule_;
   ObsNormalizer normalizer_{nullptr};
-  modules::UNetMlpDenoiser denoiser_{nullptr};
-  modules::GuidanceModel guidance_{nullptr};
-  modules::Mlp vae_encoder_{nullptr}, vae_decoder_{nullptr};
-  std::unique_ptr<torch::optim::Adam> denoiser_optimizer_, predictor_optimizer_, split_optimizer_;
 };
+
+// identity and shared_encoder: the normalised observation itself (Dreamer-MA's encoder
+// lives in the world model).
+class IdentityPurifier final : public Purifier {
+ public:
+  using Purifier::Purifier;
+  using Purifier::purify;
+  torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
+                       at::Generator& generator) override;
+};
+
+// The reconstruction from the mean latent of a VAE shared by agents (Table 1's ablation).
+class VaePurifier final : public Purifier {
+ public:
+  VaePurifier(const ModelBasedOptions& options, PurifierShape shape);
+  using Purifier::purify;
+  torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
+                       at::Generator& generator) override;
+  MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
+                       const modules::GuidanceBatch& guidance, at::Generator& generator) override;
+  std::vector<std::string> metric_names() const override { return {"diffusion/loss"}; }
+  std::vector<std::pair<std::string, torch::nn::Module*>> modules() override;
+  std::vector<std::pair<std::string, torch::optim::Optimizer*>> optimizers() override;
+
+ private:
+  modules::Mlp encoder_{nullptr}, decoder_{nullptr};
+  std::unique_ptr<torch::optim::Adam> optimizer_;
+};
+
+// Noised to step d* and denoised back by the reverse process, unguided (the
+// no-guidance ablation; GuidedDiffusionPurifier adds the guidance).
+class DiffusionPurifier : public Purifier {
+ public:
+  DiffusionPurifier(const ModelBasedOptions& options, PurifierShape shape);
+  torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
+                       at::Generator& generator) override;
+  torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
+                       at::Generator& generator, int64_t purify_from, double scale,
+                       bool exact) override;
+  MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
+                       const modules::GuidanceBatch& guidance, at::Generator& generator) override;
+  std::vector<std::string> metric_names() const override { return {"diffusion/loss"}; }
+  std::vector<std::pair<std::string, torch::nn::Module*>> modules() override;
+  std::vector<std::pair<std::string, torch::optim::Optimizer*>> optimizers() override;
+
+ protected:
+  // Per-feature weights of the guidance's purity term for `rows` rows of N agents,
+  // [rows * N, O] (zeros: unguided).
+  virtual torch::Tensor noise_weight(int64_t rows) const;
+
+  modules::DiffusionSchedule schedule_;
+  modules::UNetMlpDenoiser denoiser_{nullptr};
+  std::unique_ptr<torch::optim::Adam> denoiser_optimizer_;
+};
+
+// UTOPIA's purifier: the guided reverse process (first-order shift mu + s Sigma g(mu), or
+// the exact quadratic-purity posterior mu / (1 + 2 s w Sigma)), with the guidance model
+// (transition, reward and value predictors and the learned split) trained beside it.
+class GuidedDiffusionPurifier final : public DiffusionPurifier {
+ public:
+  GuidedDiffusionPurifier(const ModelBasedOptions& options, PurifierShape shape);
+  double guidance_scale() const override { return options_.guidance.scale; }
+  bool exact_guidance() const override { return options_.guidance.step == GuidanceStep::exact; }
+  MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
+                       const modules::GuidanceBatch& guidance, at::Generator& generator) override;
+  std::vector<std::string> metric_names() const override;
+  torch::Tensor split_weights() const override;
+  std::vector<std::pair<std::string, torch::nn::Module*>> modules() override;
+  std::vector<std::pair<std::string, torch::optim::Optimizer*>> optimizers() override;
+
+ private:
+  torch::Tensor noise_weight(int64_t rows) const override;
+
+  modules::GuidanceModel guidance_{nullptr};
+  std::unique_ptr<torch::optim::Adam> predictor_optimizer_, split_optimizer_;
+};
+
+std::unique_ptr<Purifier> make_purifier(const ModelBasedOptions& options, PurifierShape shape);
 
 }  // namespace utopia::algos

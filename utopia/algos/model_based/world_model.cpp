@@ -4,6 +4,8 @@
 
 #include <torch/torch.h>
 
+#include "modules/agent_id.h"
+
 namespace utopia::algos {
 
 torch::Tensor one_hot_actions(const torch::Tensor& actions, int64_t n_actions) {
@@ -16,12 +18,12 @@ WorldModelImpl::WorldModelImpl(const WorldModelConfig& c, WorldModelShape s)
   int64_t embed_dim = c.embed;
   if (s.per_agent_encoder) {
     const int64_t per_agent = std::max<int64_t>(16, (c.embed + n - 1) / n);
-    encoder_ = register_module("encoder",
-                               modules::Mlp(modules::MlpOptions{o, per_agent, h, 2, true, false}));
+    encoder_ =
+        register_module("encoder", modules::Mlp(modules::MlpOptions(o, per_agent).hidden(h)));
     embed_dim = per_agent * n;
   } else {
-    encoder_ = register_module(
-        "encoder", modules::Mlp(modules::MlpOptions{n * o, embed_dim, h, 2, true, false}));
+    encoder_ =
+        register_module("encoder", modules::Mlp(modules::MlpOptions(n * o, embed_dim).hidden(h)));
   }
   modules::RssmOptions r;
   r.embed_dim = embed_dim;
@@ -36,14 +38,15 @@ WorldModelImpl::WorldModelImpl(const WorldModelConfig& c, WorldModelShape s)
   rssm = register_module("rssm", modules::Rssm(r));
   const int64_t f = rssm->feature_dim();
   decoder_ =
-      register_module("decoder", modules::AgentHead(modules::AgentHeadOptions{f, n, o, h, 2}));
-  const bool two_hot = c.reward_head == "two_hot";
-  reward_ =
-      register_module("reward", modules::Mlp(modules::MlpOptions{
-                                    f + n * a, two_hot ? two_hot_.bins() : 1, h, 2, true, true}));
-  cont_ = register_module("cont", modules::Mlp(modules::MlpOptions{f, 1, h, 2, true, false}));
-  avail_ =
-      register_module("avail", modules::AgentHead(modules::AgentHeadOptions{f, n + a, a, h, 2}));
+      register_module("decoder", modules::AgentHead(modules::AgentHeadOptions(f, n, o).hidden(h)));
+  const bool two_hot = c.reward_head == RewardHead::two_hot;
+  reward_ = register_module(
+      "reward", modules::Mlp(modules::MlpOptions(f + n * a, two_hot ? two_hot_.bins() : 1)
+                                 .hidden(h)
+                                 .zero_init_output(true)));
+  cont_ = register_module("cont", modules::Mlp(modules::MlpOptions(f, 1).hidden(h)));
+  avail_ = register_module("avail",
+                           modules::AgentHead(modules::AgentHeadOptions(f, n + a, a).hidden(h)));
 }
 
 torch::Tensor WorldModelImpl::embed(const torch::Tensor& s_hat) {
@@ -57,11 +60,7 @@ torch::Tensor WorldModelImpl::features(const torch::Tensor& deter,
 }
 
 torch::Tensor WorldModelImpl::agent_ids(const torch::Tensor& features) const {
-  const int64_t n = shape_.n_agents;
-  std::vector<int64_t> view(static_cast<size_t>(features.dim() + 1), 1), size = view;
-  for (int64_t d = 0; d + 1 < features.dim(); ++d) size[static_cast<size_t>(d)] = features.size(d);
-  view[view.size() - 2] = view.back() = size[size.size() - 2] = size.back() = n;
-  return torch::eye(n).view(view).expand(size);
+  return modules::agent_id_one_hot(features.sizes().slice(0, features.dim() - 1), shape_.n_agents);
 }
 
 torch::Tensor WorldModelImpl::decode(const torch::Tensor& features) {
@@ -76,7 +75,7 @@ torch::Tensor WorldModelImpl::reward_raw(const torch::Tensor& features,
 torch::Tensor WorldModelImpl::reward(const torch::Tensor& features,
                                      const torch::Tensor& joint_action) {
   auto raw = reward_raw(features, joint_action);
-  return config_.reward_head == "two_hot" ? two_hot_.decode(raw) : raw.squeeze(-1);
+  return config_.reward_head == RewardHead::two_hot ? two_hot_.decode(raw) : raw.squeeze(-1);
 }
 
 torch::Tensor WorldModelImpl::cont_logit(const torch::Tensor& features) {
@@ -116,7 +115,7 @@ WorldModelPass WorldModelImpl::pass(const WorldModelBatch& b, at::Generator& gen
   auto step_feat = feat.slice(1, 0, steps);
   auto joint = b.actions.flatten(2);
   auto raw = reward_raw(step_feat, joint);
-  auto reward_loss = config_.reward_head == "two_hot"
+  auto reward_loss = config_.reward_head == RewardHead::two_hot
                          ? masked_mean(two_hot_.loss(raw, b.reward), b.filled)
                          : masked_mean((raw.squeeze(-1) - b.reward).pow(2), b.filled);
   auto cont_loss = masked_mean(torch::binary_cross_entropy_with_logits(

@@ -5,6 +5,7 @@
 #include <fmt/format.h>
 #include <torch/torch.h>
 
+#include "modules/agent_id.h"
 #include "utopia/algos/serialize.h"
 #include "utopia/algos/value_based/td_lambda.h"
 #include "utopia/core/errors.h"
@@ -119,9 +120,7 @@ void Qmix::observe(const data::EpisodeBatch& batch) { buffer_.insert(batch); }
 torch::Tensor Qmix::sequence_inputs(const torch::Tensor& obs, const torch::Tensor& actions) const {
   const int64_t b = obs.size(0), t = obs.size(1);
   std::vector<torch::Tensor> parts{obs};
-  if (options_.obs_agent_id)
-    parts.push_back(
-        torch::eye(n_agents_).view({1, 1, n_agents_, n_agents_}).expand({b, t, -1, -1}));
+  if (options_.obs_agent_id) parts.push_back(modules::agent_id_one_hot({b, t}, n_agents_));
   if (options_.obs_last_action) {
     auto previous = torch::zeros({b, t, n_agents_, n_actions_});
     if (t > 1) previous.slice(1, 1, t).scatter_(3, actions.slice(1, 0, t - 1).unsqueeze(3), 1.0);

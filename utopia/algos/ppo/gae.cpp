@@ -1,4 +1,4 @@
-#include "utopia/algos/mappo/gae.h"
+#include "utopia/algos/ppo/gae.h"
 
 #include <torch/torch.h>
 

@@ -1,4 +1,4 @@
-#include "utopia/algos/mappo/ppo_loss.h"
+#include "utopia/algos/ppo/ppo_loss.h"
 
 #include <torch/torch.h>
 

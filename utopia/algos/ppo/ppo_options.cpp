@@ -1,0 +1,24 @@
+#include "utopia/algos/ppo/ppo_options.h"
+
+#include "utopia/core/config.h"
+
+namespace utopia::algos {
+
+PpoOptions parse_ppo_options(ConfigReader& c, const PpoOptions& defaults) {
+  c.refuse_renamed("epochs", "ppo_epochs");
+  c.refuse_renamed("minibatches", "num_mini_batch");
+  PpoOptions o = defaults;
+  o.ppo_epochs = c.integer("ppo_epochs", o.ppo_epochs, 1, 1000);
+  o.num_mini_batch = c.integer("num_mini_batch", o.num_mini_batch, 1, 4096);
+  o.clip = c.real("clip", o.clip, 0.0, 10.0);
+  o.value_clip = c.real("value_clip", o.value_clip, 0.0, 1e6);
+  o.huber_delta = c.real("huber_delta", o.huber_delta, 0.0, 1e6);
+  o.entropy_coef = c.real("entropy_coef", o.entropy_coef, 0.0, 10.0);
+  o.value_coef = c.real("value_coef", o.value_coef, 0.0, 100.0);
+  o.grad_clip = c.real("grad_clip", o.grad_clip, 0.0);
+  o.gamma = c.real("gamma", o.gamma, 0.0, 1.0);
+  o.gae_lambda = c.real("gae_lambda", o.gae_lambda, 0.0, 1.0);
+  return o;
+}
+
+}  // namespace utopia::algos
