@@ -27,7 +27,8 @@ add_library(utopia_core STATIC
   utopia/core/checkpoint_file.cpp
   utopia/core/metrics.cpp
   utopia/core/progress.cpp
-  utopia/core/log.cpp)
+  utopia/core/log.cpp
+  utopia/core/file_io.cpp)
 target_include_directories(utopia_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(utopia_core PUBLIC nlohmann_json::nlohmann_json fmt::fmt PRIVATE ZLIB::ZLIB)
 utopia_warnings(utopia_core)
@@ -109,6 +110,7 @@ add_library(utopia_lib STATIC
   utopia/algos/action_sampling.cpp
   utopia/algos/model_based/model_based_options.cpp
   utopia/algos/model_based/purifier.cpp
+  utopia/algos/model_based/model_replay.cpp
   utopia/algos/model_based/world_model.cpp
   utopia/algos/model_based/imagination.cpp
   utopia/algos/model_based/model_based.cpp

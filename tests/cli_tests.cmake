@@ -35,7 +35,11 @@ add_test(NAME cli.run_eval_resume
 add_test(NAME cli.sigterm_resume
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_sigterm_resume.sh ${UTOPIA_BIN}
                  ${EXPERIMENTS}/mmdp_qmix.json ${CLI_WORK}/sigterm)
-set_tests_properties(cli.run_eval_resume cli.sigterm_resume PROPERTIES TIMEOUT 300)
+# One writer per run, a failed write loses nothing, NaN from an env, eval and SIGTERM.
+add_test(NAME cli.hardening
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_hardening.sh ${UTOPIA_BIN} ${EXPERIMENTS}
+                 ${CLI_WORK}/hardening)
+set_tests_properties(cli.run_eval_resume cli.sigterm_resume cli.hardening PROPERTIES TIMEOUT 300)
 
 # smacsim against its built-in AI, 40 greedy episodes each: SMAC's focus-fire heuristic
 # wins most battles on 3m and 8m and loses corridor; random loses.

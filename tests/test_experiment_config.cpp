@@ -1,5 +1,8 @@
 // A table of bad experiment files and the message each must give; a good one resolves
 // every default.
+#include <filesystem>
+#include <fstream>
+
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
@@ -133,4 +136,46 @@ TEST_CASE("experiment files name themselves in errors", "[runner][config]") {
   REQUIRE_THROWS_WITH(
       runner::load_experiment(UTOPIA_SOURCE_DIR "/experiments/mmdp_qmix.json", {"algo.lrr=0.1"}),
       Catch::Contains("did you mean \"algo.lr\"") && Catch::Contains("mmdp_qmix.json"));
+}
+
+TEST_CASE("a directory, deep nesting, a huge number or a huge value is a clear ConfigError",
+          "[runner][config]") {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / "utopia_test_bad_files";
+  fs::remove_all(dir);
+  fs::create_directories(dir / "a_directory.json");
+  REQUIRE_THROWS_AS(runner::load_experiment((dir / "a_directory.json").string()), ConfigError);
+  REQUIRE_THROWS_WITH(runner::load_experiment((dir / "a_directory.json").string()),
+                      Catch::Contains("is a directory"));
+  auto write = [&](const char* name, const std::string& text) {
+    std::ofstream((dir / name).string()) << text;
+    return (dir / name).string();
+  };
+  // 70,000 levels inside a key: refused at level 65, no stack overflow.
+  const std::string deep = write("deep.json", R"({"env": {"name": )" + std::string(70000, '[') +
+                                                  std::string(70000, ']') + "}}");
+  REQUIRE_THROWS_WITH(runner::load_experiment(deep),
+                      Catch::Contains("deep.json") && Catch::Contains("more than 64 levels deep"));
+  const std::string huge = write("huge.json", R"({"train": {"env_steps": 1e400}})");
+  REQUIRE_THROWS_AS(runner::load_experiment(huge), ConfigError);
+  REQUIRE_THROWS_WITH(runner::load_experiment(huge), Catch::Contains("huge.json"));
+  // Wrong-type values are echoed cut: a 1000-element array by its size, a 60,000-character
+  // string to 200 characters.
+  std::string elements = "1";
+  for (int i = 1; i < 1000; ++i) elements += ",1";
+  const std::string wide =
+      write("wide.json",
+            R"({"env": {"name": "mmdp"}, "algo": {"name": "qmix", "lr": [)" + elements + "]}}");
+  REQUIRE_THROWS_WITH(runner::load_experiment(wide),
+                      Catch::Contains("\"algo.lr\"") && Catch::Contains("[... 1000 elements]"));
+  const std::string long_text =
+      write("long.json", R"({"env": {"name": "mmdp"}, "algo": {"name": "qmix", "lr": ")" +
+                             std::string(60000, 'x') + "\"}}");
+  try {
+    runner::load_experiment(long_text);
+    FAIL("no error");
+  } catch (const ConfigError& e) {
+    REQUIRE(std::string(e.what()).size() < 400);
+    REQUIRE_THAT(e.what(), Catch::Contains("expected a number") && Catch::Contains("xxx..."));
+  }
 }

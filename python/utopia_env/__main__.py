@@ -1,6 +1,6 @@
 """python3 -m utopia_env <adapter> [options]: serve one environment on stdin/stdout.
 
-  mmdp        [--goal-reward 20] [--episode-limit 20] [--step-delay-ms 0]
+  mmdp        [--goal-reward 20] [--episode-limit 20] [--step-delay-ms 0] [--nan-after-steps 0]
   smac        --map 3m [--kwargs JSON]           (StarCraft II and the smac package)
   smaclite    --map 3m [--episode-limit N] [--kwargs JSON]
   pettingzoo  --module pettingzoo.mpe.simple_spread_v3 --episode-limit 25
@@ -8,7 +8,9 @@
 """
 
 import argparse
+import io
 import json
+import os
 import sys
 
 from .server import serve
@@ -23,6 +25,8 @@ def main(argv=None):
     mmdp.add_argument("--episode-limit", type=int, default=20)
     mmdp.add_argument("--step-delay-ms", type=float, default=0.0,
                       help="sleep this long per step (a stand-in for a slow simulator)")
+    mmdp.add_argument("--nan-after-steps", type=int, default=0,
+                      help="send a NaN observation from this step on (tests of the framework)")
     smac = sub.add_parser("smac")
     smac.add_argument("--map", required=True)
     smac.add_argument("--kwargs", default="{}", help="StarCraft2Env keyword arguments (JSON)")
@@ -37,10 +41,21 @@ def main(argv=None):
     zoo.add_argument("--kwargs", default="{}", help="parallel_env keyword arguments (JSON)")
     args = parser.parse_args(argv)
 
+    # The protocol gets a private duplicate of stdout; file descriptor 1 and sys.stdout
+    # then point at stderr before any env is imported or built, so whatever an env prints
+    # (SMAClite's "Using the numpy RVO2 port", SMAC's and pysc2's logs) never reaches
+    # the protocol stream.
+    sys.stdout.flush()
+    protocol_out = io.TextIOWrapper(os.fdopen(os.dup(1), "wb"), encoding="utf-8",
+                                    line_buffering=False)
+    os.dup2(2, 1)
+    sys.stdout = sys.stderr
+
     if args.adapter == "mmdp":
         from .mmdp import Mmdp
 
-        make = lambda: Mmdp(args.goal_reward, args.episode_limit, args.step_delay_ms)  # noqa
+        make = lambda: Mmdp(args.goal_reward, args.episode_limit, args.step_delay_ms,  # noqa
+                            args.nan_after_steps)
     elif args.adapter == "smac":
         from .smac import Smac
 
@@ -54,7 +69,7 @@ def main(argv=None):
 
         make = lambda: make_zoo(args.module, args.episode_limit, args.team_reward,  # noqa
                                 **json.loads(args.kwargs))
-    serve(make)
+    serve(make, stdout=protocol_out)
     return 0
 
 

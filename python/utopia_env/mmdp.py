@@ -10,12 +10,16 @@ import time
 
 
 class Mmdp:
-    def __init__(self, goal_reward=20, episode_limit=20, step_delay_ms=0.0):
+    def __init__(self, goal_reward=20, episode_limit=20, step_delay_ms=0.0, nan_after_steps=0):
         if goal_reward not in (1, 20):
             raise ValueError("goal_reward must be 1 or 20")
         self.goal_reward = float(goal_reward)
         self.episode_limit = int(episode_limit)
         self.step_delay = float(step_delay_ms) / 1000.0  # to measure the bridge's concurrency
+        # > 0: a NaN in agent 0's first observation feature after this many steps in all
+        # (a faulty simulator, for the framework's tests).
+        self.nan_after_steps = int(nan_after_steps)
+        self.steps_taken = 0
         self.nodes = [INIT, INIT]
         self.t = 0
 
@@ -69,6 +73,9 @@ class Mmdp:
         reward = self.goal_reward if both else -1.0
         truncated = not both and self.t >= self.episode_limit
         obs, state, avail = self._observe()
+        self.steps_taken += 1
+        if 0 < self.nan_after_steps <= self.steps_taken:
+            obs[0][0] = float("nan")
         return obs, state, avail, reward, both, truncated, {"won": both}
 
     def close(self):

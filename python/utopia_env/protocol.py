@@ -8,14 +8,15 @@ import sys
 
 
 def flatten(values):
-    """A flat list of Python numbers from nested lists, tuples or numpy arrays."""
-    if hasattr(values, "ravel"):  # numpy, without importing it
-        return values.ravel().tolist()
+    """A flat list of Python numbers from nested lists, tuples, numpy arrays, lists of
+    numpy arrays (SMAC's and SMAClite's get_obs()) and numpy scalars."""
     out = []
     stack = [values]
     while stack:
         v = stack.pop()
-        if isinstance(v, (list, tuple)):
+        if hasattr(v, "ravel"):  # a numpy array or scalar, without importing numpy
+            out.extend(v.ravel().tolist())
+        elif isinstance(v, (list, tuple)):
             stack.extend(reversed(v))
         else:
             out.append(v)

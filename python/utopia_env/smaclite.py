@@ -12,8 +12,16 @@ SMAC_LIMITS = {"2s3z": 120, "3s5z": 150, "3s5z_vs_3s6z": 170, "5m_vs_6m": 70, "1
                "8m": 120, "25m": 150, "6h_vs_8z": 150, "8m_vs_9m": 120, "1c3s5z": 180}
 
 
+# The maps SMAClite registers (smaclite/<name>-v0), from its source.
+SMACLITE_MAPS = ("2s3z", "3s5z", "MMM", "MMM2", "10m_vs_11m", "27m_vs_30m", "3s_vs_5z",
+                 "2s_vs_1sc", "bane_vs_bane", "2c_vs_64zg", "corridor", "3s5z_vs_3s6z")
+
+
 class Smaclite:
     def __init__(self, map_name, episode_limit=None, **kwargs):
+        if map_name not in SMACLITE_MAPS:
+            raise ValueError("SMAClite has no map %r; its maps are %s"
+                             % (map_name, ", ".join(SMACLITE_MAPS)))
         import gymnasium  # imported lazily: the core needs neither
         import smaclite  # noqa: F401  (registers the smaclite/ envs)
 

@@ -197,3 +197,108 @@ class PettingZooAdapterTest(unittest.TestCase):
 
 if __name__ == "__main__":
     unittest.main()
+
+
+try:
+    import numpy
+except ImportError:  # Debian's python3-numpy, which the install step brings
+    numpy = None
+
+# A stand-in of gymnasium (make, register, Env with unwrapped) and of SMAClite 2s3z as the
+# real package behaves: get_obs() a list of float32 numpy arrays, get_state() one array,
+# get_avail_actions() a list of lists, numpy float rewards, SMAC's info keys, and the
+# line SMAClite prints on stdout when an env is built without the C++ RVO2 extension.
+FAKE_GYMNASIUM = '''
+_registry = {}
+def register(id, entry_point, **kwargs):
+    _registry[id] = entry_point
+def make(id, **kwargs):
+    import smaclite  # registers its envs
+    if id not in _registry:
+        raise KeyError("Environment %s doesn't exist" % id)
+    return _registry[id](**kwargs)
+class Env:
+    @property
+    def unwrapped(self):
+        return self
+class spaces:
+    pass
+'''
+FAKE_SMACLITE = '''
+import numpy as np
+import gymnasium
+class Env2s3z(gymnasium.Env):
+    n_agents = 5
+    def __init__(self, **kwargs):
+        print("Using the numpy RVO2 port")
+        self.t = 0
+    def reset(self, seed=None):
+        self.t = 0
+        return self.get_obs(), {}
+    def get_obs(self):
+        return [np.full(6, float(self.t) + i, dtype=np.float32) for i in range(5)]
+    def get_state(self):
+        return np.arange(9, dtype=np.float32)
+    def get_avail_actions(self):
+        return [[1] * 11 for _ in range(5)]
+    def step(self, actions):
+        self.t += 1
+        done = self.t >= 2
+        info = {"battle_won": done, "dead_allies": 0, "dead_enemies": 5 if done else 0}
+        return self.get_obs(), np.float64(1.5), done, False, info
+    def close(self):
+        pass
+gymnasium.register(id="smaclite/2s3z-v0", entry_point=Env2s3z)
+'''
+
+
+@unittest.skipUnless(numpy, "needs numpy (Debian's python3-numpy)")
+class SmacliteBridgeTest(unittest.TestCase):
+    def setUp(self):
+        import tempfile
+
+        self.dir = tempfile.mkdtemp()
+        for name, text in (("gymnasium", FAKE_GYMNASIUM), ("smaclite", FAKE_SMACLITE)):
+            with open(os.path.join(self.dir, name + ".py"), "w") as f:
+                f.write(text)
+
+    def serve(self, *requests, map_name="2s3z"):
+        import subprocess
+
+        python_dir = os.path.join(os.path.dirname(__file__), "..", "..", "python")
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([self.dir, python_dir]))
+        run = subprocess.run([sys.executable, "-m", "utopia_env", "smaclite", "--map", map_name],
+                             input="".join(json.dumps(r) + "\n" for r in requests),
+                             capture_output=True, text=True, env=env, timeout=60)
+        return [json.loads(line) for line in run.stdout.splitlines()], run.stderr
+
+    def test_prints_of_the_env_stay_off_the_protocol_and_arrays_flatten(self):
+        replies, stderr = self.serve({"type": "hello", "protocol": PROTOCOL_VERSION},
+                                     {"type": "reset", "seed": 3},
+                                     {"type": "step", "actions": [1] * 5}, {"type": "close"})
+        self.assertEqual([r["type"] for r in replies], ["spec", "reset", "step", "bye"])
+        self.assertIn("Using the numpy RVO2 port", stderr)
+        spec = replies[0]["spec"]
+        self.assertEqual((spec["n_agents"], spec["obs_dim"], spec["state_dim"],
+                          spec["n_actions"]), (5, 6, 9, 11))
+        self.assertEqual(floats(replies[1]["obs"])[:7], [0.0] * 6 + [1.0])
+        self.assertEqual(floats(replies[2]["obs"])[:7], [1.0] * 6 + [2.0])
+        self.assertEqual(floats(replies[2]["state"]), [float(i) for i in range(9)])
+        self.assertEqual(replies[2]["reward"], 1.5)
+
+    def test_an_unknown_map_is_refused_with_the_known_ones(self):
+        replies, _ = self.serve({"type": "hello", "protocol": PROTOCOL_VERSION}, map_name="3m")
+        self.assertEqual(replies[0]["type"], "error")
+        self.assertIn("no map '3m'", replies[0]["message"])
+        self.assertIn("2s3z", replies[0]["message"])
+
+
+@unittest.skipUnless(numpy, "needs numpy (Debian's python3-numpy)")
+class FlattenTest(unittest.TestCase):
+    def test_lists_of_numpy_arrays_and_numpy_scalars(self):
+        from utopia_env.protocol import flatten
+
+        values = [numpy.array([1, 2], dtype=numpy.float32), numpy.array([[3.5]]), numpy.float64(4)]
+        self.assertEqual(flatten(values), [1.0, 2.0, 3.5, 4.0])
+        self.assertEqual(base64.b64decode(encode_floats([numpy.zeros(1, numpy.float32)])),
+                         b"\x00\x00\x00\x00")

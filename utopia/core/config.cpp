@@ -30,9 +30,27 @@ std::string join_quoted(const std::vector<std::string>& items) {
   return out;
 }
 
+// A value as messages show it: at most ~200 characters (a deeply nested value is cut, not
+// dumped whole).
+std::string shown(const json& value) {
+  constexpr size_t kMax = 200;
+  if (value.is_structured()) {
+    // Dump only when small enough to be worth it: the size first, without recursion.
+    if (value.size() > 20)
+      return value.is_array() ? "[... " + std::to_string(value.size()) + " elements]" : "{...}";
+  }
+  std::string text;
+  try {
+    text = value.dump();
+  } catch (const std::exception&) {
+    return "(unprintable)";
+  }
+  return text.size() <= kMax ? text : text.substr(0, kMax) + "...";
+}
+
 [[noreturn]] void wrong_type(const std::string& path, const json& value, const std::string& want) {
   throw ConfigError(fmt::format("config key \"{}\" has the wrong type: expected {}, got {} ({}).",
-                                path, want, type_name(value), value.dump()));
+                                path, want, type_name(value), shown(value)));
 }
 
 }  // namespace

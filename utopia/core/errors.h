@@ -1,5 +1,6 @@
 // Error types. Library code throws; only the CLI maps them to exit codes:
-// UserError (bad config, arguments, checkpoint, action) -> 2, anything else -> 1.
+// UserError (bad config, arguments, checkpoint, action) -> 2, Interrupted -> 130,
+// anything else -> 1.
 #pragma once
 
 #include <stdexcept>
@@ -29,6 +30,12 @@ class CheckpointError : public UserError {
 class InvalidActionError : public UserError {
  public:
   using UserError::UserError;
+};
+
+// Work stopped by SIGINT/SIGTERM before it finished (the CLI exits 130).
+class Interrupted : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
 };
 
 }  // namespace utopia

@@ -17,9 +17,21 @@ namespace {
 json read_json(const fs::path& path) {
   std::ifstream in(path);
   if (!in) throw ConfigError(fmt::format("cannot open experiment file \"{}\".", path.string()));
+  if (fs::is_directory(path))
+    throw ConfigError(
+        fmt::format("experiment file \"{}\" is a directory, not a JSON file.", path.string()));
+  // Nesting is capped: a value thousands of levels deep would overflow the stack of the
+  // recursive code that reads, copies and prints JSON.
+  constexpr int kMaxDepth = 64;
+  auto depth_cap = [&](int depth, json::parse_event_t, json&) {
+    if (depth > kMaxDepth)
+      throw ConfigError(fmt::format("experiment file \"{}\" nests values more than {} levels deep.",
+                                    path.string(), kMaxDepth));
+    return true;
+  };
   try {
-    return json::parse(in);
-  } catch (const json::parse_error& e) {
+    return json::parse(in, depth_cap);
+  } catch (const json::exception& e) {  // parse errors and out-of-range numbers (1e400)
     throw ConfigError(
         fmt::format("experiment file \"{}\" is not valid JSON: {}", path.string(), e.what()));
   }

@@ -27,8 +27,9 @@ void keep_first_lines(const fs::path& path, size_t n) {
   if (!fs::exists(path)) return;
   auto lines = read_lines(path);
   if (lines.size() <= n) return;
-  std::ofstream out(path, std::ios::trunc);
-  for (size_t i = 0; i < n; ++i) out << lines[i] << '\n';
+  std::string kept;
+  for (size_t i = 0; i < n; ++i) kept += lines[i] + '\n';
+  write_file_atomically(path.string(), kept);
 }
 
 }  // namespace
@@ -42,13 +43,12 @@ MetricsWriter::MetricsWriter(const std::string& dir, std::vector<std::string> co
   keep_first_lines(csv_path, static_cast<size_t>(keep_rows) + 1);  // + header
   bool csv_has_header = fs::exists(csv_path) && fs::file_size(csv_path) > 0;
   rows_ = static_cast<int64_t>(fs::exists(jsonl_path) ? read_lines(jsonl_path).size() : 0);
-  jsonl_.open(jsonl_path, std::ios::app);
-  csv_.open(csv_path, std::ios::app);
-  if (!jsonl_ || !csv_)
-    throw std::runtime_error(fmt::format("cannot open the metrics files in \"{}\".", dir));
+  jsonl_ = std::make_unique<AppendFile>(jsonl_path.string());
+  csv_ = std::make_unique<AppendFile>(csv_path.string());
   if (!csv_has_header) {
-    for (size_t i = 0; i < columns_.size(); ++i) csv_ << (i ? "," : "") << columns_[i];
-    csv_ << '\n';
+    std::string header;
+    for (size_t i = 0; i < columns_.size(); ++i) header += (i ? "," : "") + columns_[i];
+    csv_->write(header + '\n');
   }
 }
 
@@ -60,17 +60,16 @@ void MetricsWriter::write(const MetricRow& row) {
       throw std::logic_error(fmt::format(
           "metrics row has \"{}\", which is not one of the run's metric columns", name));
   json line = json::object();
+  std::string csv_line;
   for (size_t i = 0; i < columns_.size(); ++i) {
     auto it = row.find(columns_[i]);
     bool present = it != row.end() && std::isfinite(it->second);
     line[columns_[i]] = present ? json(it->second) : json(nullptr);
-    if (i) csv_ << ',';
-    if (present) csv_ << fmt::format("{}", it->second);
+    if (i) csv_line += ',';
+    if (present) csv_line += fmt::format("{}", it->second);
   }
-  csv_ << '\n';
-  jsonl_ << line.dump() << '\n';
-  jsonl_.flush();
-  csv_.flush();
+  jsonl_->write(line.dump() + '\n');
+  csv_->write(csv_line + '\n');
   ++rows_;
 }
 

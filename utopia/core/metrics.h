@@ -6,8 +6,11 @@
 #include <cstdint>
 #include <fstream>
 #include <map>
+#include <memory>
 #include <string>
 #include <vector>
+
+#include "utopia/core/file_io.h"
 
 namespace utopia {
 
@@ -26,8 +29,7 @@ class MetricsWriter {
 
  private:
   std::vector<std::string> columns_;
-  std::ofstream jsonl_;
-  std::ofstream csv_;
+  std::unique_ptr<AppendFile> jsonl_, csv_;
   int64_t rows_ = 0;
 };
 

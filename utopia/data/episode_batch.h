@@ -6,6 +6,8 @@
 #include <cstdint>
 #include <vector>
 
+#include "envs/env.h"
+
 namespace utopia::data {
 
 struct EpisodeShape {
@@ -14,6 +16,10 @@ struct EpisodeShape {
   int state_dim = 0;
   int n_actions = 0;
   int max_steps = 0;  // the episode limit
+
+  static EpisodeShape of(const envs::EnvSpec& spec) {
+    return {spec.n_agents, spec.obs_dim, spec.state_dim, spec.n_actions, spec.episode_limit};
+  }
 };
 
 struct EpisodeBatch {

@@ -74,16 +74,19 @@ std::vector<int64_t> EpisodeBuffer::insert(const EpisodeBatch& b) {
   return slots;
 }
 
-EpisodeTensors EpisodeBuffer::sample(int64_t batch_size, std::mt19937_64& rng) const {
-  // Uniform without replacement: a partial Fisher-Yates shuffle of the filled slots.
-  std::vector<int64_t> slots(static_cast<size_t>(size_));
-  std::iota(slots.begin(), slots.end(), 0);
-  for (int64_t i = 0; i < batch_size; ++i) {
-    std::uniform_int_distribution<int64_t> pick(i, size_ - 1);
-    std::swap(slots[static_cast<size_t>(i)], slots[static_cast<size_t>(pick(rng))]);
+std::vector<int64_t> sample_without_replacement(int64_t n, int64_t count, std::mt19937_64& rng) {
+  std::vector<int64_t> values(static_cast<size_t>(n));
+  std::iota(values.begin(), values.end(), 0);
+  for (int64_t i = 0; i < count; ++i) {
+    std::uniform_int_distribution<int64_t> pick(i, n - 1);
+    std::swap(values[static_cast<size_t>(i)], values[static_cast<size_t>(pick(rng))]);
   }
-  slots.resize(static_cast<size_t>(batch_size));
-  return gather(slots);
+  values.resize(static_cast<size_t>(count));
+  return values;
+}
+
+EpisodeTensors EpisodeBuffer::sample(int64_t batch_size, std::mt19937_64& rng) const {
+  return gather(sample_without_replacement(size_, batch_size, rng));  // of the filled slots
 }
 
 EpisodeTensors EpisodeBuffer::gather(const std::vector<int64_t>& slots) const {

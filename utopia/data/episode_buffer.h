@@ -28,6 +28,10 @@ struct EpisodeTensors {
   torch::Tensor filled;      // [B, T] float
 };
 
+// `count` distinct values of 0..n-1, uniformly: a partial Fisher-Yates shuffle (the first
+// `count` draws of a full one). count <= n.
+std::vector<int64_t> sample_without_replacement(int64_t n, int64_t count, std::mt19937_64& rng);
+
 class EpisodeBuffer {
  public:
   EpisodeBuffer(EpisodeShape shape, int64_t capacity);

@@ -3,8 +3,10 @@
 #include <algorithm>
 #include <cmath>
 
+#include "utopia/core/errors.h"
 #include "utopia/core/rng.h"
 #include "utopia/runner/episode_runner.h"
+#include "utopia/runner/stop_signal.h"
 
 namespace utopia::runner {
 
@@ -12,11 +14,14 @@ uint64_t eval_seed(uint64_t run_seed) { return derive_seed(run_seed, stream_id("
 
 EvalResult evaluate(algos::Algorithm& algorithm, const envs::EnvMaker& make_env, int episodes,
                     uint64_t seed) {
-  return Evaluator(make_env, episodes, seed).evaluate(algorithm);
+  return Evaluator(make_env, episodes, seed, /*interruptible=*/true).evaluate(algorithm);
 }
 
-Evaluator::Evaluator(envs::EnvMaker make_env, int episodes, uint64_t seed)
-    : make_env_(std::move(make_env)), episodes_(episodes), seed_(seed) {}
+Evaluator::Evaluator(envs::EnvMaker make_env, int episodes, uint64_t seed, bool interruptible)
+    : make_env_(std::move(make_env)),
+      episodes_(episodes),
+      seed_(seed),
+      interruptible_(interruptible) {}
 
 Evaluator::~Evaluator() = default;
 
@@ -31,6 +36,8 @@ EvalResult Evaluator::evaluate(algos::Algorithm& algorithm) {
       std::vector<int64_t>(static_cast<size_t>(runner.vector_env().size()), 0));
   std::vector<envs::EpisodeStats> all;
   while (static_cast<int>(all.size()) < episodes) {
+    if (interruptible_ && stop_requested())
+      throw Interrupted("evaluation stopped by a signal before its last episode; nothing written.");
     auto batch = runner.run(algorithm, 0, /*explore=*/false, nullptr);
     all.insert(all.end(), batch.episodes.begin(), batch.episodes.end());
   }

@@ -22,7 +22,8 @@ struct EvalResult {
 };
 
 // Episode k of evaluation copy i uses derive_seed(seed, i, k): every evaluation of a
-// run sees the same episodes, so evaluations are comparable across a run.
+// run sees the same episodes, so evaluations are comparable across a run. A stop signal
+// (SIGINT/SIGTERM) ends it between batches of episodes with Interrupted.
 EvalResult evaluate(algos::Algorithm& algorithm, const envs::EnvMaker& make_env, int episodes,
                     uint64_t seed);
 
@@ -30,7 +31,9 @@ EvalResult evaluate(algos::Algorithm& algorithm, const envs::EnvMaker& make_env,
 // child processes start once per run, not once per evaluation).
 class Evaluator {
  public:
-  Evaluator(envs::EnvMaker make_env, int episodes, uint64_t seed);
+  // interruptible: a stop signal throws Interrupted between batches (`utopia eval`);
+  // training evaluates to the end and stops at its next batch boundary instead.
+  Evaluator(envs::EnvMaker make_env, int episodes, uint64_t seed, bool interruptible = false);
   ~Evaluator();
   EvalResult evaluate(algos::Algorithm& algorithm);
 
@@ -38,6 +41,7 @@ class Evaluator {
   envs::EnvMaker make_env_;
   int episodes_;
   uint64_t seed_;
+  bool interruptible_;
   std::unique_ptr<EpisodeRunner> runner_;  // built at the first evaluation
 };
 

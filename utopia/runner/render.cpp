@@ -7,6 +7,7 @@
 
 #include "envs/smacsim/smacsim.h"
 #include "utopia/core/errors.h"
+#include "utopia/core/file_io.h"
 
 namespace utopia::runner {
 
@@ -163,9 +164,7 @@ RenderResult render_episode(algos::Algorithm& algorithm, const envs::EnvMaker& m
              R"(<text x="8" y="{}" fill="#eee" font-family="monospace" font-size="16">smacsim {}: {} steps, return {:.2f}, {}</text>)",
              kSize + 26, map.name, result.steps, result.episode_return, outcome)
       << "\n</svg>\n";
-  std::ofstream out(path);
-  if (!out) throw UserError(fmt::format("cannot write \"{}\".", path));
-  out << svg.str();
+  write_file_atomically(path, svg.str());
   return result;
 }
 

@@ -1,6 +1,12 @@
 #include "utopia/runner/run_dir.h"
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <cerrno>
 #include <chrono>
+#include <cstring>
 #include <ctime>
 #include <filesystem>
 #include <fstream>
@@ -9,6 +15,7 @@
 
 #include "utopia/core/checkpoint_file.h"
 #include "utopia/core/errors.h"
+#include "utopia/core/file_io.h"
 
 namespace utopia::runner {
 
@@ -37,14 +44,35 @@ std::string make_run_dir(const std::string& name, uint64_t seed,
   return dir.string();
 }
 
-void write_json_file(const std::string& path, const nlohmann::json& value) {
-  std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::trunc);
-    if (!out) throw std::runtime_error(fmt::format("cannot write \"{}\".", tmp));
-    out << value.dump(2) << '\n';
+RunDirLock::RunDirLock(const std::string& run_dir) {
+  const std::string path = (fs::path(run_dir) / ".lock").string();
+  fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd_ < 0) throw UserError(fmt::format("cannot open \"{}\": {}", path, std::strerror(errno)));
+  if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+    const int error = errno;
+    char pid[32] = {0};
+    const ssize_t n = ::pread(fd_, pid, sizeof(pid) - 1, 0);
+    ::close(fd_);
+    fd_ = -1;
+    if (error == EWOULDBLOCK)
+      throw UserError(fmt::format(
+          "run directory \"{}\" is in use by process {} (a utopia run or resume); wait for it to "
+          "end or stop it first.",
+          run_dir, n > 0 ? std::string(pid, static_cast<size_t>(n)) : "?"));
+    throw UserError(fmt::format("cannot lock \"{}\": {}", path, std::strerror(error)));
   }
-  fs::rename(tmp, path);
+  const std::string own = std::to_string(::getpid());
+  if (::ftruncate(fd_, 0) != 0 || ::pwrite(fd_, own.data(), own.size(), 0) < 0) {
+    // The lock holds without the PID; a refused process then names it "?".
+  }
+}
+
+RunDirLock::~RunDirLock() {
+  if (fd_ >= 0) ::close(fd_);  // releases the flock
+}
+
+void write_json_file(const std::string& path, const nlohmann::json& value) {
+  write_file_atomically(path, value.dump(2) + '\n');
 }
 
 nlohmann::json read_json_file(const std::string& path) {

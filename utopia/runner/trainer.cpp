@@ -1,5 +1,6 @@
 #include "utopia/runner/trainer.h"
 
+#include <cmath>
 #include <filesystem>
 
 #include <fmt/format.h>
@@ -44,7 +45,8 @@ Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions option
       run_dir_(std::move(run_dir)),
       checkpoint_dir_((fs::path(run_dir_) / "checkpoints").string()),
       options_(std::move(options)),
-      started_(std::chrono::steady_clock::now()) {
+      started_(std::chrono::steady_clock::now()),
+      lock_(run_dir_) {
   fs::create_directories(checkpoint_dir_);
   if (!options_.resume) write_json_file((fs::path(run_dir_) / "config.json").string(), x.config);
 
@@ -187,6 +189,12 @@ void Trainer::collect_and_train() {
   for (const auto& e : result.episodes) st_.open_row.add_episode(e);
   algorithm_->observe(batch);
   for (const MetricRow& update : algorithm_->train(st_.env_steps, st_.episodes)) {
+    for (const auto& [name, value] : update)
+      if (name.find("loss") != std::string::npos && !std::isfinite(value))
+        throw std::runtime_error(fmt::format(
+            "{} is {} at {} env steps (update {}); the training diverged, so the run stops "
+            "without saving: its last checkpoint is the last good state.",
+            name, value, st_.env_steps, st_.updates + 1));
     st_.open_row.add_update(update);
     ++st_.updates;
   }
@@ -199,6 +207,19 @@ TrainResult Trainer::run() {
     note(fmt::format("starting {} ({} on {}, seed {}, {} envs, budget {} env steps) in {}", x_.name,
                      x_.algo_name, x_.env_name, x_.train.seed, x_.train.num_envs,
                      x_.train.env_steps, run_dir_));
+  try {
+    return run_loop();
+  } catch (const std::exception& e) {
+    try {  // into log.txt while that is still possible (not on a full disk)
+      progress_->clear();
+      log_only(fmt::format("stopped by an error: {}", e.what()));
+    } catch (...) {
+    }
+    throw;
+  }
+}
+
+TrainResult Trainer::run_loop() {
   bool stopped = false;
   while (!budget_spent()) {
     if (stop_requested() || (options_.stop_when && options_.stop_when(st_.env_steps))) {

@@ -14,6 +14,7 @@
 #include <nlohmann/json.hpp>
 
 #include "utopia/runner/experiment.h"
+#include "utopia/runner/run_dir.h"
 #include "utopia/runner/trainer_state.h"
 
 namespace utopia {
@@ -52,6 +53,7 @@ class Trainer {
   TrainResult run();
 
  private:
+  TrainResult run_loop();
   void collect_and_train();
   // After each batch (and once at the end): evaluate, write a row, checkpoint, as due.
   void after_batch(bool last);
@@ -69,6 +71,7 @@ class Trainer {
   const std::string run_dir_, checkpoint_dir_;
   const TrainerOptions options_;
   const std::chrono::steady_clock::time_point started_;
+  RunDirLock lock_;  // held for the trainer's life: one writer per run directory
   envs::EnvSpec spec_;
   std::unique_ptr<algos::Algorithm> algorithm_;
   std::unique_ptr<EpisodeRunner> runner_;

@@ -53,8 +53,9 @@ ModelBased::ModelBased(const envs::EnvSpec& spec, ModelBasedOptions options, uin
       rng_(seed),
       generator_(at::make_generator<at::CPUGeneratorImpl>(seed ^ 0x9e3779b97f4a7c15ULL)),
       greedy_generator_(at::make_generator<at::CPUGeneratorImpl>(kGreedySeed)),
-      replay_({spec.n_agents, spec.obs_dim, spec.state_dim, spec.n_actions, spec.episode_limit},
-              options_.replay_episodes) {
+      replay_(data::EpisodeShape::of(spec), options_.replay_episodes,
+              options_.diffusion.condition_on_global ? options_.world_model.deter : 0,
+              options_.return_gamma) {
   const auto& wc = options_.world_model;
   PurifierShape ps;
   ps.n_agents = n_agents_;
@@ -81,9 +82,6 @@ ModelBased::ModelBased(const envs::EnvSpec& spec, ModelBasedOptions options, uin
       actor_->parameters(), torch::optim::AdamOptions(b.lr).eps(1e-5));
   critic_optimizer_ = std::make_unique<torch::optim::Adam>(
       critic_->parameters(), torch::optim::AdamOptions(b.critic_lr).eps(1e-5));
-  context_cache_ =
-      torch::zeros({0, limit_ + 1, options_.diffusion.condition_on_global ? wc.deter : 0});
-  returns_cache_ = torch::zeros({0, limit_});
 }
 
 int64_t ModelBased::horizon() const {
@@ -146,59 +144,15 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
 void ModelBased::observe(const data::EpisodeBatch& batch) {
   if (batch.n_episodes != act_envs_)
     throw std::logic_error("ModelBased::observe: the batch does not match the envs acted in");
-  // The side caches are indexed by the replay's slots: the replay says which it wrote.
-  const std::vector<int64_t> slots = replay_.insert(batch);
-  // The context cache exists only when the purifier is conditioned on the model state
-  // (3m: 5,000 episodes x 61 steps x 128 floats = 156 MB otherwise spent for nothing).
-  const bool cached = options_.diffusion.condition_on_global;
-  const int64_t deter = cached ? options_.world_model.deter : 0, capacity = replay_.capacity();
-  const int64_t rows_needed = replay_.size();
-  if (context_cache_.size(0) < rows_needed) {
-    const int64_t grown = std::min(capacity, std::max(rows_needed, 2 * context_cache_.size(0)));
-    context_cache_ = torch::cat(
-        {context_cache_, torch::zeros({grown - context_cache_.size(0), limit_ + 1, deter})}, 0);
-    returns_cache_ =
-        torch::cat({returns_cache_, torch::zeros({grown - returns_cache_.size(0), limit_})}, 0);
-  }
+  const std::vector<int64_t> slots = replay_.insert(batch, act_context_.data());
+  new_slots_.insert(new_slots_.end(), slots.begin(), slots.end());
   std::vector<int64_t> valid_rows;
-  const double gamma = options_.return_gamma;
-  for (int64_t i = 0; i < batch.n_episodes; ++i) {
-    const int64_t slot = slots[static_cast<size_t>(i)],
-                  length = batch.length[static_cast<size_t>(i)];
-    if (cached)
-      context_cache_[slot].copy_(blob(act_context_.data() + i * (limit_ + 1) * deter,
-                                      {limit_ + 1, deter}, torch::kFloat32));
-    // Discounted returns of the episode (the guidance V target); a time-limit cut is
-    // the end of the data, not bootstrapped.
-    std::vector<float> g(static_cast<size_t>(limit_), 0.0f);
-    double running = 0;
-    for (int64_t t = length - 1; t >= 0; --t) {
-      const double r = batch.reward[static_cast<size_t>(i * limit_ + t)];
-      running = r + gamma * running;
-      g[static_cast<size_t>(t)] = static_cast<float>(running);
-      reward_sum_sq_ += r * r;
-      return_sum_sq_ += running * running;
-    }
-    reward_count_ += static_cast<double>(length);
-    returns_cache_[slot].copy_(torch::tensor(g));
-    for (int64_t t = 0; t <= length; ++t) valid_rows.push_back(i * (limit_ + 1) + t);
-    new_slots_.push_back(slot);
-  }
+  for (int64_t i = 0; i < batch.n_episodes; ++i)
+    for (int64_t t = 0; t <= batch.length[static_cast<size_t>(i)]; ++t)
+      valid_rows.push_back(i * (limit_ + 1) + t);
   auto obs = blob(batch.obs.data(), {batch.n_episodes * (limit_ + 1), n_agents_, obs_dim_},
                   torch::kFloat32);
   purifier_->normalizer()->update(obs.index_select(0, torch::tensor(valid_rows, torch::kInt64)));
-}
-
-std::vector<int64_t> ModelBased::sample_slots(int64_t count) {
-  std::vector<int64_t> slots(static_cast<size_t>(replay_.size()));
-  std::iota(slots.begin(), slots.end(), 0);
-  if (static_cast<int64_t>(slots.size()) <= count) return slots;
-  for (int64_t i = 0; i < count; ++i) {  // partial Fisher-Yates
-    std::uniform_int_distribution<int64_t> pick(i, static_cast<int64_t>(slots.size()) - 1);
-    std::swap(slots[static_cast<size_t>(i)], slots[static_cast<size_t>(pick(rng_))]);
-  }
-  slots.resize(static_cast<size_t>(count));
-  return slots;
 }
 
 ModelBased::Sample ModelBased::sample_batch(const std::vector<int64_t>& slots) {
@@ -206,19 +160,18 @@ ModelBased::Sample ModelBased::sample_batch(const std::vector<int64_t>& slots) {
   s.slots = slots;
   s.data = replay_.gather(slots);
   const int64_t b = s.data.obs.size(0), steps = s.data.actions.size(1);
-  auto index = torch::tensor(slots, torch::kInt64);
   s.x0 = purifier_->normalizer()->normalize(s.data.obs);
   s.valid = torch::cat({torch::ones({b, 1}), s.data.filled}, 1);
   auto own = one_hot_actions(s.data.actions, n_actions_);
   auto prev_own = torch::cat({torch::zeros_like(own.slice(1, 0, 1)), own}, 1);
-  auto h = context_cache_.index_select(0, index).slice(1, 0, steps + 1);
+  auto h = replay_.context(slots, steps);
   s.context = purifier_->context(prev_own.flatten(0, 1), h.flatten(0, 1))
                   .view({b, steps + 1, n_agents_, -1});
   return s;
 }
 
 std::pair<torch::Tensor, torch::Tensor> ModelBased::replay_rows(int64_t max_episodes) {
-  Sample s = sample_batch(sample_slots(max_episodes));
+  Sample s = sample_batch(replay_.sample_slots(max_episodes, rng_));
   auto rows = s.valid.flatten().nonzero().squeeze(1);
   return {s.x0.flatten(0, 1).index_select(0, rows), s.context.flatten(0, 1).index_select(0, rows)};
 }
@@ -258,12 +211,8 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
   g.obs = s.x0.slice(1, 0, steps).flatten(0, 1);
   g.next_obs = s.x0.slice(1, 1, steps + 1).flatten(0, 1);
   g.joint_action = one_hot_actions(s.data.actions, n_actions_).flatten(2).flatten(0, 1);
-  const double reward_scale = std::sqrt(reward_sum_sq_ / std::max(1.0, reward_count_)) + 1e-3;
-  const double return_scale = std::sqrt(return_sum_sq_ / std::max(1.0, reward_count_)) + 1e-3;
-  g.reward = (s.data.reward / reward_scale).flatten();
-  auto index = torch::tensor(s.slots, torch::kInt64);
-  g.value_target =
-      (returns_cache_.index_select(0, index).slice(1, 0, steps) / return_scale).flatten();
+  g.reward = (s.data.reward / replay_.reward_scale()).flatten();
+  g.value_target = (replay_.returns(s.slots, steps) / replay_.return_scale()).flatten();
   g.mask = s.data.filled.flatten();
   auto rows = at_most_batch_rows(g.mask.nonzero().squeeze(1));
   for (auto* t : {&g.obs, &g.next_obs, &g.joint_action, &g.reward, &g.value_target, &g.mask})
@@ -288,7 +237,7 @@ void ModelBased::update_horizon(const std::vector<int64_t>& new_slots) {
 
 MetricRow ModelBased::model_update(ImaginationStart& starts) {
   MetricRow m;
-  Sample s = sample_batch(sample_slots(options_.world_model.batch_size));
+  Sample s = sample_batch(replay_.sample_slots(options_.world_model.batch_size, rng_));
   auto t0 = Clock::now();
   {
     auto rows = at_most_batch_rows(s.valid.flatten().nonzero().squeeze(1));
@@ -313,15 +262,7 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
   m["time/world_model_ms"] = ms_since(t0);
   {
     torch::NoGradGuard no_grad;
-    if (options_.diffusion.condition_on_global) {  // refresh where the pass saw an observation
-      const int64_t l = pass.sequence.deter.size(1);
-      auto index = torch::tensor(s.slots, torch::kInt64);
-      auto cached = context_cache_.index_select(0, index);
-      auto valid = pass.valid.unsqueeze(2);
-      cached.slice(1, 0, l).copy_(valid * pass.sequence.deter +
-                                  (1 - valid) * cached.slice(1, 0, l));
-      context_cache_.index_copy_(0, index, cached);
-    }
+    replay_.refresh_context(s.slots, pass.sequence.deter, pass.valid);  // where it saw o_t
     // Imagination starts: non-terminal posterior states, drawn with replacement.
     auto candidates = (pass.valid * pass.cont_target).flatten().nonzero().squeeze(1);
     auto pick = candidates.index_select(
@@ -492,11 +433,7 @@ std::vector<std::pair<std::string, torch::optim::Optimizer*>> ModelBased::all_op
 void ModelBased::save(torch::serialize::OutputArchive& archive) const {
   for (const auto& [name, module] : all_modules()) write_module(archive, name, *module);
   for (const auto& [name, optimizer] : all_optimizers()) write_optimizer(archive, name, *optimizer);
-  torch::serialize::OutputArchive replay;
-  replay_.save(replay);
-  archive.write("replay", replay);
-  archive.write("context_cache", context_cache_);
-  archive.write("returns_cache", returns_cache_);
+  replay_.save(archive);
   write_rng(archive, "rng", rng_);
   archive.write("generator", generator_.get_state());
   for (const auto& [name, value] : counters())
@@ -508,11 +445,7 @@ void ModelBased::save(torch::serialize::OutputArchive& archive) const {
 void ModelBased::load(torch::serialize::InputArchive& archive) {
   for (const auto& [name, module] : all_modules()) read_module(archive, name, *module);
   for (const auto& [name, optimizer] : all_optimizers()) read_optimizer(archive, name, *optimizer);
-  torch::serialize::InputArchive replay;
-  archive.read("replay", replay);
-  replay_.load(replay);
-  archive.read("context_cache", context_cache_);
-  archive.read("returns_cache", returns_cache_);
+  replay_.load(archive);
   read_rng(archive, "rng", rng_);
   torch::Tensor state;
   archive.read("generator", state);
@@ -541,9 +474,9 @@ std::vector<std::pair<std::string, int64_t*>> ModelBased::counters() const {
 
 std::vector<std::pair<std::string, double*>> ModelBased::reals() const {
   auto* self = const_cast<ModelBased*>(this);
-  return {{"reward_sum_sq", &self->reward_sum_sq_},       {"return_sum_sq", &self->return_sum_sq_},
-          {"reward_count", &self->reward_count_},         {"model_credit", &self->model_credit_},
-          {"behaviour_credit", &self->behaviour_credit_}, {"error_ema", &self->error_ema_}};
+  return {{"model_credit", &self->model_credit_},
+          {"behaviour_credit", &self->behaviour_credit_},
+          {"error_ema", &self->error_ema_}};
 }
 
 std::vector<float> ModelBased::parameter_snapshot() const {

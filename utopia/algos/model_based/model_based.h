@@ -28,9 +28,9 @@
 #include "utopia/algos/algorithm.h"
 #include "utopia/algos/model_based/imagination.h"
 #include "utopia/algos/model_based/model_based_options.h"
+#include "utopia/algos/model_based/model_replay.h"
 #include "utopia/algos/model_based/purifier.h"
 #include "utopia/algos/model_based/world_model.h"
-#include "utopia/data/episode_buffer.h"
 
 namespace utopia::algos {
 
@@ -64,7 +64,6 @@ class ModelBased final : public Algorithm {
     torch::Tensor x0, context, valid;  // normalised obs [B, T+1, N, O], [B, T+1, N, C], [B, T+1]
   };
   Sample sample_batch(const std::vector<int64_t>& slots);
-  std::vector<int64_t> sample_slots(int64_t count);
   torch::Tensor purify_valid(const Sample& s);  // [B, T+1, N, O]
   WorldModelBatch world_model_batch(const Sample& s, const torch::Tensor& s_hat) const;
   modules::GuidanceBatch guidance_batch(const Sample& s);
@@ -94,11 +93,8 @@ class ModelBased final : public Algorithm {
   // begin_episodes(): evaluation is a function of the parameters alone and leaves the
   // training generator untouched.
   at::Generator greedy_generator_;
-  data::EpisodeBuffer replay_;
-  torch::Tensor context_cache_;  // [capacity, T+1, deter]: h_t at acting time, refreshed by passes
-  torch::Tensor returns_cache_;  // [capacity, T]: discounted returns (the guidance V target)
+  ModelReplay replay_;  // episodes with their acted-on model states and returns
   std::vector<int64_t> new_slots_;
-  double reward_sum_sq_ = 0, return_sum_sq_ = 0, reward_count_ = 0;  // guidance target scales
   double model_credit_ = 0, behaviour_credit_ = 0;
   int64_t last_env_steps_ = 0, model_updates_ = 0, behaviour_updates_ = 0;
   double error_ema_ = -1;  // held-out one-step error, < 0 before the first measurement

@@ -17,10 +17,6 @@ namespace {
 // PyMARL masks unavailable actions with this before a max.
 constexpr double kMaskedQ = -9999999.0;
 
-data::EpisodeShape shape_of(const envs::EnvSpec& s) {
-  return {s.n_agents, s.obs_dim, s.state_dim, s.n_actions, s.episode_limit};
-}
-
 }  // namespace
 
 Qmix::Qmix(const envs::EnvSpec& spec, QmixOptions options, uint64_t seed)
@@ -29,7 +25,7 @@ Qmix::Qmix(const envs::EnvSpec& spec, QmixOptions options, uint64_t seed)
       n_actions_(spec.n_actions),
       obs_dim_(spec.obs_dim),
       state_dim_(spec.state_dim),
-      buffer_(shape_of(spec), options_.buffer_size),
+      buffer_(data::EpisodeShape::of(spec), options_.buffer_size),
       rng_(seed) {
   modules::RecurrentAgentOptions agent_options{input_dim(), n_actions_, options_.rnn_hidden};
   agent_ = modules::RecurrentAgent(agent_options);
