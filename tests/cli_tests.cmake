@@ -26,6 +26,10 @@ utopia_cli_test(bad_value 2 "error: config key \"algo.gamma\" is out of range"
 utopia_cli_test(bad_override 2 "not of the form PATH=VALUE"
                 ${UTOPIA_BIN} run ${EXPERIMENTS}/mmdp_qmix.json --set algo.lr)
 utopia_cli_test(resume_not_a_run 2 "is not a run directory" ${UTOPIA_BIN} resume ${CLI_WORK}/nothing)
+utopia_cli_test(out_is_a_file 2 "is a file, not a directory"
+                ${UTOPIA_BIN} run ${EXPERIMENTS}/mmdp_qmix.json --out ${EXPERIMENTS}/mmdp_qmix.json)
+utopia_cli_test(eval_zero_episodes 2 "--episodes"
+                ${UTOPIA_BIN} eval ${CLI_WORK}/nothing --episodes 0)
 
 # run -> eval -> resume with a raised budget -> eval of a corrupted checkpoint.
 add_test(NAME cli.run_eval_resume

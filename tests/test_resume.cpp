@@ -8,11 +8,13 @@
 #include <torch/torch.h>
 #include <catch2/catch.hpp>
 
+#include "resume_check.h"
 #include "run_test_util.h"
 #include "utopia/core/checkpoint_file.h"
 #include "utopia/core/errors.h"
 #include "utopia/core/metrics.h"
 #include "utopia/runner/checkpoint.h"
+#include "utopia/runner/run_dir.h"
 #include "utopia/runner/trainer.h"
 
 using namespace utopia;
@@ -195,9 +197,29 @@ TEST_CASE("a damaged, missing or foreign checkpoint is refused and nothing resta
   auto done = runner::train(x, dir, resume);
   REQUIRE(done.finished);
 
+  // A run stopped before its first checkpoint resumes from its beginning, in place: the
+  // same metrics rows as a run started anew (apart from timing columns).
   std::string empty = test::fresh_dir("no_checkpoint");
-  REQUIRE_THROWS_WITH(runner::train(x, empty, resume),
-                      Catch::Contains("no checkpoint to resume from"));
+  runner::write_json_file((fs::path(empty) / "metrics.jsonl").string(), nlohmann::json::object());
+  auto again = runner::train(x, empty, resume);
+  REQUIRE(again.finished);
+  std::string anew = test::fresh_dir("no_checkpoint_anew");
+  runner::TrainerOptions quiet = resume;
+  quiet.resume = false;
+  REQUIRE(runner::train(x, anew, quiet).finished);
+  auto rows = [](const std::string& d) {
+    auto out = read_metrics_jsonl((fs::path(d) / "metrics.jsonl").string());
+    for (auto& row : out) {
+      row.erase("wall_seconds");
+      row.erase("charts/SPS");
+    }
+    return out;
+  };
+  REQUIRE(rows(empty).size() >= 2);
+  REQUIRE(test::same_rows(rows(empty), rows(anew)));
+  std::ifstream log((fs::path(empty) / "log.txt").string());
+  std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
+  REQUIRE_THAT(text, Catch::Contains("has no checkpoint yet: starting it from the beginning"));
 }
 
 TEST_CASE("a checkpoint write that runs out of space fails cleanly and keeps the last one",

@@ -307,7 +307,8 @@ int main(int argc, char** argv) {
 
   CLI::App* eval = app.add_subcommand("eval", "greedy evaluation of a saved policy");
   eval->add_option("run_dir", run_dir, "run directory")->required();
-  eval->add_option("--episodes", episodes, "episodes (default: the config's eval.episodes)");
+  eval->add_option("--episodes", episodes, "episodes (default: the config's eval.episodes)")
+      ->check(CLI::PositiveNumber);
   eval->add_option("--checkpoint", which, "latest, or a checkpoint file");
 
   CLI::App* digest = app.add_subcommand(

@@ -201,7 +201,14 @@ std::vector<CheckpointEntry> list_checkpoints(const std::string& dir) {
   for (const auto& entry : fs::directory_iterator(dir)) {
     std::smatch m;
     std::string name = entry.path().filename().string();
-    if (std::regex_match(name, m, kName)) out.push_back({std::stoll(m[1]), entry.path().string()});
+    if (!std::regex_match(name, m, kName)) continue;
+    // 19 digits at most: a longer number is no checkpoint this framework wrote.
+    if (m[1].length() > 18)
+      throw CheckpointError(fmt::format(
+          "\"{}\" is not a checkpoint name this framework writes (its step count does not fit "
+          "an integer); move it out of \"{}\".",
+          entry.path().string(), dir));
+    out.push_back({std::stoll(m[1]), entry.path().string()});
   }
   std::sort(out.begin(), out.end(),
             [](const auto& a, const auto& b) { return a.env_steps < b.env_steps; });

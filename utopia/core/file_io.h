@@ -1,6 +1,7 @@
 // Writing files so that nothing is lost: every write and close is checked, and a failure
 // (a full disk, a file-size limit, a read-only directory) throws an error naming the
-// file and the system's reason. Files are opened close-on-exec, so child processes
+// file and the system's reason: UserError where permissions forbid it, else
+// std::runtime_error. Files are opened close-on-exec, so child processes
 // (external envs) never hold them.
 #pragma once
 

@@ -26,6 +26,8 @@ std::string make_run_dir(const std::string& name, uint64_t seed,
   fs::path dir;
   if (out) {
     dir = *out;
+    if (fs::exists(dir) && !fs::is_directory(dir))
+      throw UserError(fmt::format("--out \"{}\" is a file, not a directory.", dir.string()));
     if (fs::exists(dir / "config.json") ||
         !list_checkpoints((dir / "checkpoints").string()).empty())
       throw UserError(

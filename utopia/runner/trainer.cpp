@@ -61,21 +61,26 @@ Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions option
   st_.checkpoint.next = x.checkpoint.interval;
   if (options_.resume) {
     auto checkpoints = list_checkpoints(checkpoint_dir_);
-    if (checkpoints.empty())
-      throw CheckpointError(fmt::format(
-          "run directory \"{}\" has no checkpoint to resume from; start it anew with utopia run.",
-          run_dir_));
-    resumed_from_ = checkpoints.back().path;
-    st_ = load_checkpoint(resumed_from_, x.config, *algorithm_);
-    runner_->vector_env().set_episode_counters(st_.episode_counters);
-    saved_at_ = st_.env_steps;
+    // Stopped before its first checkpoint (or its env failed at the handshake): the run
+    // starts again from its beginning, in place.
+    started_over_ = checkpoints.empty();
+    if (!started_over_) {
+      resumed_from_ = checkpoints.back().path;
+      st_ = load_checkpoint(resumed_from_, x.config, *algorithm_);
+      runner_->vector_env().set_episode_counters(st_.episode_counters);
+      saved_at_ = st_.env_steps;
+    }
     if (options_.rewrite_config)
       write_json_file((fs::path(run_dir_) / "config.json").string(), x.config);
   }
+  open_outputs();
+}
 
+void Trainer::open_outputs() {
+  const Experiment& x = x_;
   metrics_ = std::make_unique<MetricsWriter>(
       run_dir_, metric_columns(algorithm_->metric_names(), spec_.reports_win),
-      options_.resume ? st_.metrics_rows : 0);
+      options_.resume && !started_over_ ? st_.metrics_rows : 0);
   ProgressOptions progress_options;
   progress_options.label = x.name;
   progress_options.total_steps = x.train.env_steps;
@@ -201,7 +206,9 @@ void Trainer::collect_and_train() {
 }
 
 TrainResult Trainer::run() {
-  if (options_.resume)
+  if (started_over_)
+    note(fmt::format("{} has no checkpoint yet: starting it from the beginning", run_dir_));
+  else if (options_.resume)
     note(fmt::format("resuming {} at {} env steps from {}", x_.name, st_.env_steps, resumed_from_));
   else
     note(fmt::format("starting {} ({} on {}, seed {}, {} envs, budget {} env steps) in {}", x_.name,

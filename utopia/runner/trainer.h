@@ -53,6 +53,7 @@ class Trainer {
   TrainResult run();
 
  private:
+  void open_outputs();  // metrics, progress line, log, evaluator
   TrainResult run_loop();
   void collect_and_train();
   // After each batch (and once at the end): evaluate, write a row, checkpoint, as due.
@@ -84,6 +85,7 @@ class Trainer {
   int64_t steps_at_start_ = 0;
   double wall_before_ = 0;
   int64_t saved_at_ = -1;
+  bool started_over_ = false;  // resumed a run that never wrote a checkpoint: from step 0
 };
 
 // Runs (or resumes) `experiment` in `run_dir`: Trainer(...).run().
