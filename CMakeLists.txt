@@ -28,7 +28,8 @@ add_library(utopia_core STATIC
   utopia/core/metrics.cpp
   utopia/core/progress.cpp
   utopia/core/log.cpp
-  utopia/core/file_io.cpp)
+  utopia/core/file_io.cpp
+  utopia/core/stop_signal.cpp)
 target_include_directories(utopia_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(utopia_core PUBLIC nlohmann_json::nlohmann_json fmt::fmt PRIVATE ZLIB::ZLIB)
 utopia_warnings(utopia_core)
@@ -123,8 +124,7 @@ add_library(utopia_lib STATIC
   utopia/runner/inspect_filter.cpp
   utopia/runner/evaluate.cpp
   utopia/runner/run_dir.cpp
-  utopia/runner/render.cpp
-  utopia/runner/stop_signal.cpp)
+  utopia/runner/render.cpp)
 target_link_libraries(utopia_lib PUBLIC utopia_envs utopia_modules)
 utopia_warnings(utopia_lib)
 if(UTOPIA_USE_PCH)

@@ -4,7 +4,8 @@ add_library(utopia_catch_main OBJECT catch_main.cpp)
 target_link_libraries(utopia_catch_main PUBLIC Catch2::Catch2)
 
 # Tests of the LibTorch-free layers.
-add_executable(test_core test_config.cpp test_checkpoint_file.cpp test_metrics.cpp test_rng.cpp)
+add_executable(test_core test_config.cpp test_checkpoint_file.cpp test_metrics.cpp test_rng.cpp
+                         test_stop_signal.cpp)
 target_link_libraries(test_core PRIVATE utopia_core utopia_catch_main)
 utopia_warnings(test_core)
 catch_discover_tests(test_core)

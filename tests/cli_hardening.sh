@@ -63,4 +63,22 @@ code=$?
 [ $(( $(date +%s) - start )) -le 10 ] || fail "eval took more than 10 s to stop"
 grep -q "stopped: evaluation stopped by a signal" "$dir.eval.txt" || fail "$(cat "$dir.eval.txt")"
 grep -q "return" "$dir.eval.txt" && fail "eval printed a result after the signal"
+
+# 5. The same file-size limit without SIGXFSZ ignored by the shell: utopia ignores it
+# itself, so the write fails with a message instead of a silent kill.
+(ulimit -f 1; exec "$utopia" resume "$dir" --env-steps 6000000 --quiet) > "$dir.xfsz.txt" 2>&1
+code=$?
+[ "$code" = 1 ] || fail "a resume under ulimit -f exited $code: $(cat "$dir.xfsz.txt")"
+grep -q "failed: File too large" "$dir.xfsz.txt" || fail "no message: $(cat "$dir.xfsz.txt")"
+
+# 6. eval refuses a checkpoint of another seed, as resume does, naming the key.
+"$utopia" run "$experiments/mmdp_qmix.json" --out "$dir.seed7" --quiet --seed 7 \
+  --set train.env_steps=1000 --set checkpoint.interval=1000 > "$dir.seed7.txt" 2>&1 ||
+  fail "the seed-7 run failed: $(cat "$dir.seed7.txt")"
+other=$(ls "$dir.seed7"/checkpoints/*.utck | tail -n 1)
+"$utopia" eval "$dir" --checkpoint "$other" > "$dir.foreign.txt" 2>&1
+code=$?
+[ "$code" = 2 ] || fail "eval of another seed's checkpoint exited $code: $(cat "$dir.foreign.txt")"
+grep -q "different experiment config (train.seed: 7 there, [0-9]* here)" "$dir.foreign.txt" ||
+  fail "the differing key is not named: $(cat "$dir.foreign.txt")"
 echo "ok"

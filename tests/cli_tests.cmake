@@ -30,6 +30,12 @@ utopia_cli_test(out_is_a_file 2 "is a file, not a directory"
                 ${UTOPIA_BIN} run ${EXPERIMENTS}/mmdp_qmix.json --out ${EXPERIMENTS}/mmdp_qmix.json)
 utopia_cli_test(eval_zero_episodes 2 "--episodes"
                 ${UTOPIA_BIN} eval ${CLI_WORK}/nothing --episodes 0)
+utopia_cli_test(huge_integer 2 "\"train.seed\" is out of range: 18446744073709551615 is not <= 9223372036854775807"
+                ${UTOPIA_BIN} run ${EXPERIMENTS}/mmdp_qmix.json --set train.seed=18446744073709551615)
+utopia_cli_test(name_outside_runs 2 "config key \"name\" is \"../../x\": a run name must be a relative path inside runs/"
+                ${UTOPIA_BIN} run ${EXPERIMENTS}/mmdp_qmix.json --set name=\"../../x\")
+utopia_cli_test(envbench_zero_steps 2 "--steps: Value 0 not in range 1 to 1099511627776"
+                ${UTOPIA_BIN} envbench --steps 0)
 
 # run -> eval -> resume with a raised budget -> eval of a corrupted checkpoint.
 add_test(NAME cli.run_eval_resume
@@ -43,7 +49,12 @@ add_test(NAME cli.sigterm_resume
 add_test(NAME cli.hardening
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_hardening.sh ${UTOPIA_BIN} ${EXPERIMENTS}
                  ${CLI_WORK}/hardening)
-set_tests_properties(cli.run_eval_resume cli.sigterm_resume cli.hardening PROPERTIES TIMEOUT 300)
+# Signals while an external env hangs; nothing an env starts outlives utopia.
+add_test(NAME cli.signals
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_signals.sh ${UTOPIA_BIN} ${EXPERIMENTS}
+                 ${CLI_WORK}/signals)
+set_tests_properties(cli.run_eval_resume cli.sigterm_resume cli.hardening cli.signals
+                     PROPERTIES TIMEOUT 300)
 
 # smacsim against its built-in AI, 40 greedy episodes each: SMAC's focus-fire heuristic
 # wins most battles on 3m and 8m and loses corridor; random loses.

@@ -51,7 +51,7 @@ inline ResumeComparison compare_resume(const runner::Experiment& x, const std::s
   auto parameters = [&](const std::string& dir) {
     auto algorithm = x.make_algorithm(x.make_env()->spec(), 0);
     runner::load_algorithm(list_checkpoints((fs::path(dir) / "checkpoints").string()).back().path,
-                           *algorithm);
+                           x.config, *algorithm);
     return algorithm->parameter_snapshot();
   };
   c.full_parameters = parameters(full);

@@ -3,8 +3,11 @@
 #include <signal.h>
 
 #include <cerrno>
+#include <chrono>
+#include <fstream>
 #include <random>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <catch2/catch.hpp>
@@ -16,6 +19,7 @@
 #include "envs/mmdp/mmdp.h"
 #include "envs/vector_env.h"
 #include "utopia/core/errors.h"
+#include "utopia/core/stop_signal.h"
 
 using namespace utopia;
 namespace protocol = utopia::envs::external_protocol;
@@ -46,6 +50,35 @@ envs::ExternalEnvOptions faulty(const std::string& args, double timeout = 20.0) 
 }
 
 bool process_gone(pid_t pid) { return ::kill(pid, 0) != 0 && errno == ESRCH; }
+
+// A process that is not our child: gone, or a zombie waiting for whoever reaps orphans,
+// within `seconds` (SIGKILL takes effect asynchronously).
+bool ended_within(pid_t pid, double seconds) {
+  const auto deadline = std::chrono::steady_clock::now() +
+                        std::chrono::milliseconds(static_cast<int64_t>(seconds * 1000));
+  for (;;) {
+    std::ifstream stat("/proc/" + std::to_string(pid) + "/stat");
+    std::string pid_field, command, state;
+    if (!(stat >> pid_field >> command >> state) || state == "Z") return true;
+    if (std::chrono::steady_clock::now() > deadline) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+}
+
+// The Python mmdp server, with a `sleep` of its own standing in for a simulator process
+// (StarCraft II); its PID is written to `pid_file`.
+envs::ExternalEnvOptions server_with_grandchild(const std::string& pid_file) {
+  envs::ExternalEnvOptions o;
+  o.command = {"python3", "-m", "utopia_env", "mmdp", "--spawn-grandchild", pid_file};
+  o.python_path = kSource + "/python";
+  return o;
+}
+
+pid_t read_pid(const std::string& pid_file) {
+  pid_t pid = 0;
+  std::ifstream(pid_file) >> pid;
+  return pid;
+}
 
 // Runs a fresh env of `options` through a reset and `steps` steps of action 1 (forward).
 void drive(const envs::ExternalEnvOptions& options, int steps) {
@@ -237,6 +270,68 @@ TEST_CASE("no child outlives its env, even one that ignores close and signals", 
   }
   REQUIRE(crashed > 0);
   REQUIRE(process_gone(crashed));
+}
+
+TEST_CASE("what a child starts ends with it: on close, on its crash, after a kill", "[external]") {
+  const std::string pid_file = "grandchild_pid.txt";
+  SECTION("a polite close") {
+    {
+      envs::ExternalEnv env(server_with_grandchild(pid_file));
+      env.reset(0);
+      REQUIRE_FALSE(ended_within(read_pid(pid_file), 0.0));
+    }
+    REQUIRE(ended_within(read_pid(pid_file), 5.0));
+  }
+  SECTION("the child killed under it") {
+    pid_t grandchild = 0;
+    try {
+      envs::ExternalEnv env(server_with_grandchild(pid_file));
+      env.reset(0);
+      grandchild = read_pid(pid_file);
+      ::kill(env.child_pid(), SIGKILL);
+      const int64_t actions[2] = {0, 0};
+      env.step(actions);
+    } catch (const envs::ExternalEnvError& e) {
+      REQUIRE_THAT(e.what(), Catch::Contains("killed by signal 9"));
+    }
+    REQUIRE(grandchild > 0);
+    REQUIRE(ended_within(grandchild, 5.0));
+  }
+}
+
+TEST_CASE("a stop signal ends the wait on a hung child within seconds, and the child",
+          "[external]") {
+  envs::ExternalEnv env(faulty("--fault hang --at reset", 600.0));
+  const pid_t child = env.child_pid();
+  request_stop_for_test();
+  const auto start = std::chrono::steady_clock::now();
+  std::string message;
+  try {
+    env.reset(1);
+  } catch (const Interrupted& e) {
+    message = e.what();
+  }
+  const double waited =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  clear_stop_for_test();
+  INFO(message);
+  REQUIRE_THAT(message, Catch::Contains("stop signal arrived while waiting") &&
+                            Catch::Contains("reset (seed 1)") &&
+                            Catch::Contains("killed by signal 9"));
+  REQUIRE(waited < 10.0);  // the grace is 3 s; the child's own timeout was 600 s
+  REQUIRE(process_gone(child));
+}
+
+TEST_CASE("a handshake timeout names the setting that applied", "[external]") {
+  envs::ExternalEnvOptions o = faulty("--fault hang --at hello");
+  o.startup_timeout_seconds = 0.5;
+  std::string e;
+  try {
+    envs::ExternalEnv env(o);
+  } catch (const envs::ExternalEnvError& error) {
+    e = error.what();
+  }
+  REQUIRE_THAT(e, Catch::Contains("no reply within 0.5 s (env.startup_timeout_seconds)"));
 }
 
 TEST_CASE("an external env section without a command names the key", "[external]") {

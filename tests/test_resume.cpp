@@ -53,7 +53,7 @@ bool same_rows(const std::vector<MetricRow>& a, const std::vector<MetricRow>& b)
 std::vector<float> final_parameters(const runner::Experiment& x, const std::string& run_dir) {
   auto algorithm = x.make_algorithm(x.make_env()->spec(), 0);
   auto latest = list_checkpoints((fs::path(run_dir) / "checkpoints").string()).back().path;
-  runner::load_algorithm(latest, *algorithm);
+  runner::load_algorithm(latest, x.config, *algorithm);
   return algorithm->parameter_snapshot();
 }
 
@@ -134,8 +134,8 @@ TEST_CASE("a checkpoint round-trips the whole algorithm, generators included",
   auto spec = x.make_env()->spec();
   auto path = list_checkpoints((fs::path(dir) / "checkpoints").string()).back().path;
   auto one = x.make_algorithm(spec, 1), two = x.make_algorithm(spec, 2);
-  runner::load_algorithm(path, *one);
-  runner::load_algorithm(path, *two);
+  runner::load_algorithm(path, x.config, *one);
+  runner::load_algorithm(path, x.config, *two);
   REQUIRE(one->parameter_snapshot() == two->parameter_snapshot());
   // Same exploration draws and the same training step after loading.
   auto env = x.make_env();

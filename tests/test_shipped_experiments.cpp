@@ -80,7 +80,7 @@ TEST_CASE("every shipped experiment file runs at a tiny budget", "[runner][exper
     auto checkpoints = list_checkpoints((fs::path(dir) / "checkpoints").string());
     REQUIRE_FALSE(checkpoints.empty());
     auto algorithm = x.make_algorithm(x.make_env()->spec(), 0);
-    runner::load_algorithm(checkpoints.back().path, *algorithm);
+    runner::load_algorithm(checkpoints.back().path, x.config, *algorithm);
     auto ev = runner::evaluate(*algorithm, x.make_env, 2, runner::eval_seed(x.train.seed));
     REQUIRE(ev.return_mean == Approx(result.summary["eval_return_mean"].get<double>()));
   }

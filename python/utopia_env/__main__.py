@@ -1,6 +1,7 @@
 """python3 -m utopia_env <adapter> [options]: serve one environment on stdin/stdout.
 
   mmdp        [--goal-reward 20] [--episode-limit 20] [--step-delay-ms 0] [--nan-after-steps 0]
+              [--spawn-grandchild PIDFILE]
   smac        --map 3m [--kwargs JSON]           (StarCraft II and the smac package)
   smaclite    --map 3m [--episode-limit N] [--kwargs JSON]
   pettingzoo  --module pettingzoo.mpe.simple_spread_v3 --episode-limit 25
@@ -11,6 +12,8 @@ import argparse
 import io
 import json
 import os
+import signal
+import subprocess
 import sys
 
 from .server import serve
@@ -27,6 +30,9 @@ def main(argv=None):
                       help="sleep this long per step (a stand-in for a slow simulator)")
     mmdp.add_argument("--nan-after-steps", type=int, default=0,
                       help="send a NaN observation from this step on (tests of the framework)")
+    mmdp.add_argument("--spawn-grandchild", metavar="PIDFILE", default=None,
+                      help="start a long `sleep` of its own and write its PID here, as a "
+                           "simulator process would be (tests of the framework)")
     smac = sub.add_parser("smac")
     smac.add_argument("--map", required=True)
     smac.add_argument("--kwargs", default="{}", help="StarCraft2Env keyword arguments (JSON)")
@@ -40,6 +46,7 @@ def main(argv=None):
     zoo.add_argument("--team-reward", choices=["mean", "sum"], default="mean")
     zoo.add_argument("--kwargs", default="{}", help="parallel_env keyword arguments (JSON)")
     args = parser.parse_args(argv)
+    _end_group_on_sigterm()
 
     # The protocol gets a private duplicate of stdout; file descriptor 1 and sys.stdout
     # then point at stderr before any env is imported or built, so whatever an env prints
@@ -53,6 +60,11 @@ def main(argv=None):
 
     if args.adapter == "mmdp":
         from .mmdp import Mmdp
+
+        if args.spawn_grandchild:
+            sleeper = subprocess.Popen(["sleep", "3600"])
+            with open(args.spawn_grandchild, "w") as f:
+                f.write("%d\n" % sleeper.pid)
 
         make = lambda: Mmdp(args.goal_reward, args.episode_limit, args.step_delay_ms,  # noqa
                             args.nan_after_steps)
@@ -71,6 +83,19 @@ def main(argv=None):
                                 **json.loads(args.kwargs))
     serve(make, stdout=protocol_out)
     return 0
+
+
+def _end_group_on_sigterm():
+    """utopia starts this server as the leader of its own process group and sends it
+    SIGTERM when utopia itself dies (PR_SET_PDEATHSIG): the whole group then goes,
+    with whatever the env started (StarCraft II under SMAC)."""
+    if os.getpgrp() != os.getpid():
+        return  # started by hand from a shell: its group is not ours to end
+
+    def end_group(signum, frame):
+        os.killpg(os.getpgrp(), signal.SIGKILL)
+
+    signal.signal(signal.SIGTERM, end_group)
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@
 #include "utopia/core/experiment_file.h"
 #include "utopia/core/progress.h"
 #include "utopia/core/rng.h"
+#include "utopia/core/stop_signal.h"
 #include "utopia/runner/checkpoint.h"
 #include "utopia/runner/evaluate.h"
 #include "utopia/runner/experiment.h"
@@ -25,7 +26,6 @@
 #include "utopia/runner/load_run.h"
 #include "utopia/runner/render.h"
 #include "utopia/runner/run_dir.h"
-#include "utopia/runner/stop_signal.h"
 #include "utopia/runner/trainer.h"
 
 namespace fs = std::filesystem;
@@ -33,8 +33,6 @@ using nlohmann::json;
 using namespace utopia;
 
 namespace {
-
-constexpr int kExitInterrupted = 130;
 
 std::string number_or_na(const json& v, const char* format = "{:.2f}") {
   return v.is_null() ? "n/a" : fmt::format(fmt::runtime(format), v.get<double>());
@@ -71,7 +69,7 @@ int finish_training(const runner::TrainResult& result, const std::string& run_di
         stderr,
         "stopped before the budget; the checkpoint is saved. Resume with: utopia resume %s\n",
         run_dir.c_str());
-    return kExitInterrupted;
+    return kExitStopped;
   }
   return 0;
 }
@@ -308,7 +306,7 @@ int main(int argc, char** argv) {
   CLI::App* eval = app.add_subcommand("eval", "greedy evaluation of a saved policy");
   eval->add_option("run_dir", run_dir, "run directory")->required();
   eval->add_option("--episodes", episodes, "episodes (default: the config's eval.episodes)")
-      ->check(CLI::PositiveNumber);
+      ->check(CLI::Range(1, 1 << 30));
   eval->add_option("--checkpoint", which, "latest, or a checkpoint file");
 
   CLI::App* digest = app.add_subcommand(
@@ -332,10 +330,10 @@ int main(int argc, char** argv) {
                        "an env key: PATH=VALUE (VALUE is JSON), e.g. command='[\"python3\", ...]'");
   envbench->add_option("--envs", bench_envs, "env copies stepped in turn")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(CLI::Range(1, 4096));
   envbench->add_option("--steps", bench_steps, "env steps in all")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(CLI::Range(int64_t{1}, int64_t{1} << 40));
   envbench->add_flag("--no-obs", bench_no_obs, "do not read observations and state");
   envbench->add_flag("--json", bench_json, "print one JSON object");
 
@@ -377,7 +375,7 @@ int main(int argc, char** argv) {
   }
 
   try {
-    runner::install_stop_handlers();
+    install_stop_handlers();
     if (run->parsed()) return cmd_run(file, sets, seed, out, quiet);
     if (resume->parsed()) return cmd_resume(run_dir, env_steps, resume_episodes, quiet);
     if (eval->parsed()) return cmd_eval(run_dir, episodes, which);
@@ -391,13 +389,13 @@ int main(int argc, char** argv) {
                           bench_json);
   } catch (const UserError& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
-    return 2;
+    return kExitBadInput;
   } catch (const Interrupted& e) {
     std::fprintf(stderr, "stopped: %s\n", e.what());
-    return kExitInterrupted;
+    return kExitStopped;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "internal error: %s\n", e.what());
-    return 1;
+    return kExitFailed;
   }
   return 0;
 }

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
@@ -81,9 +82,13 @@ double ConfigReader::real(const std::string& key, double default_value, double m
     if (!v->is_number()) wrong_type(key_path(key), *v, "a number");
     value = v->get<double>();
   }
-  if (!(value >= min && value <= max) || std::isnan(value))
-    throw ConfigError(fmt::format("config key \"{}\" is out of range: {} is not in [{}, {}].",
-                                  key_path(key), value, min, max));
+  if (!(value >= min && value <= max) || std::isnan(value)) {
+    std::string range = max == std::numeric_limits<double>::max()
+                            ? fmt::format(">= {}", min)
+                            : fmt::format("in [{}, {}]", min, max);
+    throw ConfigError(fmt::format("config key \"{}\" is out of range: {} is not {}.", key_path(key),
+                                  value, range));
+  }
   (*resolved_)[key] = value;
   return value;
 }
@@ -97,6 +102,9 @@ int64_t ConfigReader::integer(const std::string& key, int64_t default_value, int
                           std::abs(v->get<double>()) < 9e15;
     if (!v->is_number_integer() && !v->is_number_unsigned() && !integral_float)
       wrong_type(key_path(key), *v, "an integer");
+    if (v->is_number_unsigned() && v->get<uint64_t>() > static_cast<uint64_t>(max))
+      throw ConfigError(fmt::format("config key \"{}\" is out of range: {} is not <= {}.",
+                                    key_path(key), v->get<uint64_t>(), max));
     value = integral_float ? static_cast<int64_t>(v->get<double>()) : v->get<int64_t>();
   }
   if (value < min || value > max) {

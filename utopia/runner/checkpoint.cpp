@@ -1,5 +1,6 @@
 #include "utopia/runner/checkpoint.h"
 
+#include <algorithm>
 #include <sstream>
 
 #include <ATen/CPUGeneratorImpl.h>
@@ -58,6 +59,27 @@ void load_algorithm_from(torch::serialize::InputArchive& archive, const std::str
   }
 }
 
+// Resume and every reader of a saved policy (eval, digest, render, inspect-filter) load
+// a checkpoint only into the experiment that wrote it; the message names the first key
+// that differs.
+void check_same_experiment(const std::string& path, const json& meta, const json& config) {
+  const json theirs = identity_of(meta.at("config")), ours = identity_of(config);
+  if (theirs == ours) return;
+  const std::string pointer = json::diff(theirs, ours).at(0).at("path").get<std::string>();
+  std::string key = pointer.substr(1);
+  std::replace(key.begin(), key.end(), '/', '.');
+  auto value_at = [&](const json& j) {
+    const json::json_pointer at(pointer);
+    if (!j.contains(at)) return std::string("absent");
+    std::string text = j.at(at).dump();
+    return text.size() > 80 ? text.substr(0, 80) + "..." : text;
+  };
+  throw CheckpointError(fmt::format(
+      "checkpoint \"{}\" was written by a different experiment config ({}: {} there, {} here); "
+      "refusing to load it.",
+      path, key, value_at(theirs), value_at(ours)));
+}
+
 }  // namespace
 
 void save_checkpoint(const std::string& path, const json& config, const TrainerState& state,
@@ -76,10 +98,7 @@ TrainerState load_checkpoint(const std::string& path, const json& config,
                              algos::Algorithm& algorithm) {
   json meta;
   auto archive = open_archive(path, meta);
-  if (identity_of(meta.at("config")) != identity_of(config))
-    throw CheckpointError(fmt::format(
-        "checkpoint \"{}\" was written by a different experiment config; refusing to load it.",
-        path));
+  check_same_experiment(path, meta, config);
   load_algorithm_from(archive, path, algorithm);
   torch::Tensor rng_state;
   archive.read("torch_rng", rng_state);
@@ -88,9 +107,10 @@ TrainerState load_checkpoint(const std::string& path, const json& config,
   return TrainerState::from_json(meta.at("state"));
 }
 
-void load_algorithm(const std::string& path, algos::Algorithm& algorithm) {
+void load_algorithm(const std::string& path, const json& config, algos::Algorithm& algorithm) {
   json meta;
   auto archive = open_archive(path, meta);
+  check_same_experiment(path, meta, config);
   load_algorithm_from(archive, path, algorithm);
 }
 

@@ -25,7 +25,9 @@ void save_checkpoint(const std::string& path, const nlohmann::json& config,
 TrainerState load_checkpoint(const std::string& path, const nlohmann::json& config,
                              algos::Algorithm& algorithm);
 
-// Loads only the algorithm (for `utopia eval`).
-void load_algorithm(const std::string& path, algos::Algorithm& algorithm);
+// Loads only the algorithm (eval, digest, render, inspect-filter), refusing a checkpoint
+// of another experiment config as load_checkpoint does.
+void load_algorithm(const std::string& path, const nlohmann::json& config,
+                    algos::Algorithm& algorithm);
 
 }  // namespace utopia::runner

@@ -6,7 +6,7 @@
 #include "utopia/core/errors.h"
 #include "utopia/core/rng.h"
 #include "utopia/runner/episode_runner.h"
-#include "utopia/runner/stop_signal.h"
+#include "utopia/core/stop_signal.h"
 
 namespace utopia::runner {
 

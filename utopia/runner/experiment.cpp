@@ -14,11 +14,35 @@ namespace utopia::runner {
 
 using nlohmann::json;
 
+namespace {
+
+// A run name becomes directories under runs/: relative, no "." or ".." parts, so a run
+// can never be written outside runs/.
+void check_run_name(const std::string& name) {
+  bool ok = !name.empty() && name.front() != '/' && name.back() != '/';
+  size_t start = 0;
+  while (ok && start <= name.size()) {
+    size_t end = name.find('/', start);
+    if (end == std::string::npos) end = name.size();
+    std::string part = name.substr(start, end - start);
+    ok = !part.empty() && part != "." && part != "..";
+    start = end + 1;
+  }
+  if (!ok)
+    throw ConfigError(fmt::format(
+        "config key \"name\" is \"{}\": a run name must be a relative path inside runs/ "
+        "without empty, \".\" or \"..\" parts.",
+        name.size() > 200 ? name.substr(0, 200) + "..." : name));
+}
+
+}  // namespace
+
 Experiment parse_experiment(const json& input, const std::string& default_name) {
   Experiment e;
   json resolved = json::object();
   ConfigReader root(input, resolved, "");
   e.name = root.text("name", default_name);
+  check_run_name(e.name);
   e.description = root.text("description", "");
 
   ConfigReader env = root.section("env");

@@ -31,7 +31,7 @@ LoadedRun load_run(const std::string& run_dir, const std::string& which) {
   torch::set_num_threads(x.train.threads);
   run.spec = x.make_env()->spec();
   run.algorithm = x.make_algorithm(run.spec, derive_seed(x.train.seed, stream_id("algorithm")));
-  load_algorithm(run.checkpoint, *run.algorithm);
+  load_algorithm(run.checkpoint, x.config, *run.algorithm);
   return run;
 }
 

@@ -12,11 +12,11 @@
 #include "utopia/core/metrics.h"
 #include "utopia/core/progress.h"
 #include "utopia/core/rng.h"
+#include "utopia/core/stop_signal.h"
 #include "utopia/runner/checkpoint.h"
 #include "utopia/runner/episode_runner.h"
 #include "utopia/runner/evaluate.h"
 #include "utopia/runner/run_dir.h"
-#include "utopia/runner/stop_signal.h"
 
 namespace utopia::runner {
 
@@ -216,6 +216,21 @@ TrainResult Trainer::run() {
                      x_.train.env_steps, run_dir_));
   try {
     return run_loop();
+  } catch (const Interrupted& e) {
+    // A wait on an external env cut short: the state in memory is mid-batch and cannot
+    // be saved, so the run continues from its last checkpoint, as it would after a kill.
+    std::string where =
+        saved_at_ >= 0
+            ? fmt::format("resume continues from its checkpoint at {} env steps", saved_at_)
+            : "it has no checkpoint yet, so resume starts it from the beginning";
+    std::string message =
+        fmt::format("{} Nothing after the last checkpoint was saved: {}.", e.what(), where);
+    try {
+      progress_->clear();
+      log_only("stopped by a signal: " + message);
+    } catch (...) {
+    }
+    throw Interrupted(message);
   } catch (const std::exception& e) {
     try {  // into log.txt while that is still possible (not on a full disk)
       progress_->clear();
@@ -247,10 +262,11 @@ TrainResult Trainer::run_loop() {
   result.finished = budget_spent();
   result.summary = summary(result.finished);
   write_json_file((fs::path(run_dir_) / "summary.json").string(), result.summary);
-  if (stopped)
+  if (stopped) {
+    mark_stop_in_good_order();  // a second signal from here on exits as a clean stop
     note(fmt::format("stopped at {} env steps; resume with: utopia resume {}", st_.env_steps,
                      run_dir_));
-  else
+  } else
     note(fmt::format("finished {} env steps in {}", st_.env_steps,
                      format_duration(result.summary["wall_seconds"].get<double>())));
   return result;
