@@ -124,8 +124,14 @@ add_library(utopia_lib STATIC
   utopia/runner/inspect_filter.cpp
   utopia/runner/evaluate.cpp
   utopia/runner/run_dir.cpp
-  utopia/runner/render.cpp)
+  utopia/runner/render.cpp
+  utopia/bench/suite.cpp
+  utopia/bench/stats.cpp
+  utopia/bench/report.cpp
+  utopia/bench/bench_runner.cpp)
 target_link_libraries(utopia_lib PUBLIC utopia_envs utopia_modules)
+# Where `utopia report` and `utopia plot` find python/utopia_plot.py.
+target_compile_definitions(utopia_lib PRIVATE UTOPIA_PYTHON_DIR="${CMAKE_SOURCE_DIR}/python")
 utopia_warnings(utopia_lib)
 if(UTOPIA_USE_PCH)
   target_precompile_headers(utopia_lib REUSE_FROM utopia_modules)

@@ -53,7 +53,11 @@ add_test(NAME cli.hardening
 add_test(NAME cli.signals
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_signals.sh ${UTOPIA_BIN} ${EXPERIMENTS}
                  ${CLI_WORK}/signals)
-set_tests_properties(cli.run_eval_resume cli.sigterm_resume cli.hardening cli.signals
+# utopia bench: stop and resume, a failing cell, changed and bad suite files.
+add_test(NAME cli.bench
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_bench.sh ${UTOPIA_BIN} ${PROJECT_SOURCE_DIR}
+                 ${CLI_WORK}/bench)
+set_tests_properties(cli.run_eval_resume cli.sigterm_resume cli.hardening cli.signals cli.bench
                      PROPERTIES TIMEOUT 300)
 
 # smacsim against its built-in AI, 40 greedy episodes each: SMAC's focus-fire heuristic

@@ -1,5 +1,6 @@
-// The `utopia` command. Exit codes: 0 success, 2 bad input (config, arguments,
-// checkpoint), 1 internal failure, 130 stopped by a signal (resumable).
+// The `utopia` command. Exit codes (utopia/core/stop_signal.h, README): 0 success, 2 bad
+// input (config, arguments, checkpoint), 1 failure, 130 stopped by a signal in good
+// order (resumable), 3 stopped at once by a second signal.
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -13,6 +14,8 @@
 #include "envs/env_benchmark.h"
 #include "envs/registry.h"
 #include "utopia/algos/registry.h"
+#include "utopia/bench/bench_runner.h"
+#include "utopia/bench/report.h"
 #include "utopia/core/config.h"
 #include "utopia/core/errors.h"
 #include "utopia/core/experiment_file.h"
@@ -274,6 +277,47 @@ int cmd_render(const std::string& map, const std::string& policy, const std::str
   return 0;
 }
 
+void print_report(const bench::ReportResult& r) {
+  for (const auto& f : r.written) std::printf("wrote %s\n", f.c_str());
+  if (!r.plot_problem.empty())
+    std::fprintf(stderr, "warning: no plots or index.html: %s (install python3-matplotlib)\n",
+                 r.plot_problem.c_str());
+}
+
+int cmd_bench(bench::BenchOptions options) {
+  options.utopia = fs::read_symlink("/proc/self/exe").string();
+  const char* ci = std::getenv("CI");
+  options.plain_progress = ci != nullptr && std::string(ci) == "true";
+  bench::BenchResult r = bench::run_bench(options);
+  std::printf("suite %s: %d cells done, %d failed, %d left\n", r.dir.c_str(), r.done, r.failed,
+              r.left);
+  if (r.stopped) {
+    std::fprintf(stderr,
+                 "stopped: every running cell saved its checkpoint; the same command "
+                 "resumes the suite.\n");
+    return kExitStopped;
+  }
+  print_report(r.report);
+  return r.failed > 0 ? kExitFailed : kExitOk;
+}
+
+int cmd_report(const std::string& dir) {
+  print_report(bench::write_report(dir));
+  return kExitOk;
+}
+
+int cmd_plot(const std::vector<std::string>& run_dirs, const std::string& out,
+             const std::string& metric) {
+  for (const auto& d : run_dirs)
+    if (!fs::exists(fs::path(d) / "metrics.jsonl"))
+      throw UserError(fmt::format("\"{}\" is not a run directory: it has no metrics.jsonl.", d));
+  std::vector<std::string> args = {"runs", "--out", out, "--metric", metric};
+  args.insert(args.end(), run_dirs.begin(), run_dirs.end());
+  std::string problem = bench::run_plot_script(args);
+  if (!problem.empty()) throw std::runtime_error(problem);
+  return kExitOk;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -367,6 +411,31 @@ int main(int argc, char** argv) {
   render->add_option("--seed", render_seed, "episode seed")->capture_default_str();
   render->add_option("--frame", render_frame, "a still picture after this many steps instead");
 
+  bench::BenchOptions bench_options;
+  CLI::App* bench_cmd = app.add_subcommand(
+      "bench", "run a benchmark suite: its cells in parallel, resumable, then its report");
+  bench_cmd->add_option("suite", bench_options.suite, "suite JSON file")->required();
+  bench_cmd->add_option("--preset", bench_options.preset, "budget preset (quick, full, ...)")
+      ->capture_default_str();
+  bench_cmd->add_option("--jobs", bench_options.jobs, "cells at once (default: the cores)")
+      ->check(CLI::Range(1, 256));
+  bench_cmd->add_option("--out", bench_options.out,
+                        "suite directory (default bench/<suite>-<preset>)");
+  bench_cmd->add_option("--set", bench_options.sets, "override a suite key: PATH=VALUE");
+  bench_cmd->add_flag("--quiet", bench_options.quiet, "no progress line");
+
+  std::string report_dir;
+  CLI::App* report = app.add_subcommand(
+      "report", "aggregate a suite directory: results.csv, summary.csv, results.md, plots");
+  report->add_option("dir", report_dir, "suite directory")->required();
+
+  std::vector<std::string> plot_runs;
+  std::string plot_out = "plots", plot_metric = "eval/return_mean";
+  CLI::App* plot = app.add_subcommand("plot", "learning curves of single runs (PNG and SVG)");
+  plot->add_option("run_dirs", plot_runs, "run directories")->required();
+  plot->add_option("--out", plot_out, "output directory")->capture_default_str();
+  plot->add_option("--metric", plot_metric, "metrics column")->capture_default_str();
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -381,6 +450,9 @@ int main(int argc, char** argv) {
     if (eval->parsed()) return cmd_eval(run_dir, episodes, which);
     if (digest->parsed()) return cmd_digest(run_dir, which);
     if (list->parsed()) return cmd_list();
+    if (bench_cmd->parsed()) return cmd_bench(bench_options);
+    if (report->parsed()) return cmd_report(report_dir);
+    if (plot->parsed()) return cmd_plot(plot_runs, plot_out, plot_metric);
     if (inspect->parsed()) return cmd_inspect_filter(run_dir, inspect_options, inspect_json);
     if (render->parsed())
       return cmd_render(render_map, render_policy, render_out, render_seed, render_frame);
@@ -394,7 +466,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "stopped: %s\n", e.what());
     return kExitStopped;
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "internal error: %s\n", e.what());
+    std::fprintf(stderr, "failed: %s\n", e.what());
     return kExitFailed;
   }
   return 0;

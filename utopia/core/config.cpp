@@ -152,6 +152,38 @@ std::vector<std::string> ConfigReader::text_list(const std::string& key,
   return value;
 }
 
+std::vector<int64_t> ConfigReader::integer_list(const std::string& key,
+                                                const std::vector<int64_t>& default_value,
+                                                int64_t min, int64_t max) {
+  std::vector<int64_t> value = default_value;
+  if (const json* v = find(key)) {
+    bool all_integers = v->is_array();
+    if (all_integers)
+      for (const json& e : *v) all_integers = all_integers && e.is_number_integer();
+    if (!all_integers) wrong_type(key_path(key), *v, "an array of integers");
+    value.clear();
+    for (const json& e : *v) {
+      if (e.is_number_unsigned() && e.get<uint64_t>() > static_cast<uint64_t>(max))
+        throw ConfigError(fmt::format("config key \"{}\" is out of range: {} is not <= {}.",
+                                      key_path(key), e.get<uint64_t>(), max));
+      int64_t x = e.get<int64_t>();
+      if (x < min || x > max)
+        throw ConfigError(fmt::format("config key \"{}\" is out of range: {} is not in [{}, {}].",
+                                      key_path(key), x, min, max));
+      value.push_back(x);
+    }
+  }
+  (*resolved_)[key] = value;
+  return value;
+}
+
+json ConfigReader::value(const std::string& key, const json& default_value) {
+  const json* v = find(key);
+  json out = v != nullptr ? *v : default_value;
+  (*resolved_)[key] = out;
+  return out;
+}
+
 void ConfigReader::refuse_renamed(const std::string& old_key, const std::string& new_key) const {
   if (find(old_key))
     throw ConfigError(

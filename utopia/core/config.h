@@ -36,6 +36,12 @@ class ConfigReader {
   std::string text(const std::string& key, const std::string& default_value);
   std::vector<std::string> text_list(const std::string& key,
                                      const std::vector<std::string>& default_value);
+  std::vector<int64_t> integer_list(const std::string& key,
+                                    const std::vector<int64_t>& default_value,
+                                    int64_t min = std::numeric_limits<int64_t>::min(),
+                                    int64_t max = std::numeric_limits<int64_t>::max());
+  // Any JSON value, taken whole (its insides are not checked for unknown keys).
+  nlohmann::json value(const std::string& key, const nlohmann::json& default_value);
   // A string that must be one of `allowed`.
   std::string choice(const std::string& key, const std::string& default_value,
                      const std::vector<std::string>& allowed);

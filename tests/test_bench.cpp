@@ -1,0 +1,146 @@
+// Benchmark suites: grid expansion of a hand-written suite, bad suite files, and the
+// statistics (IQM, percentile, stratified bootstrap, steps to a threshold) against
+// hand-computed values.
+#include <filesystem>
+#include <fstream>
+
+#include <catch2/catch.hpp>
+
+#include "utopia/bench/stats.h"
+#include "utopia/bench/suite.h"
+#include "utopia/core/errors.h"
+
+using namespace utopia;
+
+namespace {
+
+const std::string kTinySuite = std::string(UTOPIA_SOURCE_DIR) + "/tests/bench/tiny_suite.json";
+
+std::string write_suite(const std::string& name, const std::string& text) {
+  const std::string path = (std::filesystem::temp_directory_path() / name).string();
+  std::ofstream(path) << text;
+  return path;
+}
+
+std::string error_of(const std::string& path) {
+  try {
+    bench::load_suite(path, {}, "quick");
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+}  // namespace
+
+TEST_CASE("a suite expands into entries x axis values x seeds, preset applied", "[bench]") {
+  bench::Suite quick = bench::load_suite(kTinySuite, {}, "quick");
+  REQUIRE(quick.cells.size() == 8);  // 2 entries x 2 rewards x seeds {1, 2}
+  const bench::Cell& first = quick.cells[0];
+  REQUIRE(first.id == "QMIX/reward=20/seed1");
+  REQUIRE(first.dir == "runs/QMIX/reward=20/seed1");
+  REQUIRE(first.group() == "reward=20");
+  REQUIRE(first.env_steps == 300);
+  REQUIRE(first.config["env"]["goal_reward"] == 20);
+  REQUIRE(first.config["train"]["seed"] == 1);
+  REQUIRE(first.config["train"]["threads"] == 1);
+  REQUIRE(first.config["eval"]["interval"] == 100);
+  // The entry's sets, then the axis, then the preset, then one thread.
+  REQUIRE(first.overrides == std::vector<std::string>{"checkpoint.interval=200", "eval.episodes=2",
+                                                      "eval.interval=100", "env.goal_reward=20",
+                                                      "train.env_steps=300", "train.threads=1"});
+  REQUIRE(quick.cells[1].id == "QMIX/reward=20/seed2");
+  REQUIRE(quick.cells[2].id == "QMIX/reward=1/seed1");
+  REQUIRE(quick.cells[4].id == "VDN/reward=20/seed1");
+  REQUIRE(quick.cells[4].config["algo"]["name"] == "vdn");
+  REQUIRE(quick.report.budgets.empty());
+  REQUIRE(quick.report.threshold == Approx(0.5));
+
+  bench::Suite full = bench::load_suite(kTinySuite, {}, "full");
+  REQUIRE(full.cells.size() == 12);  // the suite's seeds {1, 2, 3}
+  REQUIRE(full.cells[0].env_steps == 600);
+  REQUIRE(full.report.budgets == std::vector<int64_t>{300, 600});
+  // A --set on the suite file, like an experiment file's.
+  bench::Suite one_seed = bench::load_suite(kTinySuite, {"presets.quick.seeds=[5]"}, "quick");
+  REQUIRE(one_seed.cells.size() == 4);
+  REQUIRE(one_seed.cells[0].id == "QMIX/reward=20/seed5");
+}
+
+TEST_CASE("bad suite files name the key and the file", "[bench]") {
+  std::string e = error_of(write_suite("suite_unknown_key.json", R"({"entriez": []})"));
+  REQUIRE_THAT(e, Catch::Contains("unknown config key \"entriez\"") &&
+                      Catch::Contains("did you mean \"entries\"") &&
+                      Catch::Contains("suite_unknown_key.json"));
+  e = error_of(write_suite("suite_empty.json", R"({"entries": [], "presets": {"quick": {}}})"));
+  REQUIRE_THAT(e, Catch::Contains("\"entries\" is missing or empty: the grid has no cells"));
+  e = error_of(write_suite("suite_missing.json", R"({"entries": [{"label": "A",
+      "experiment": "nowhere.json"}], "presets": {"quick": {}}})"));
+  REQUIRE_THAT(e,
+               Catch::Contains("cell A/seed1") && Catch::Contains("cannot open experiment file"));
+  e = error_of(write_suite("suite_no_preset.json",
+                           R"({"entries": [{"label": "A", "experiment": "x.json"}],
+                               "presets": {"full": {}}})"));
+  REQUIRE_THAT(e, Catch::Contains("no preset \"quick\": its presets are \"full\""));
+  e = error_of(write_suite("suite_bad_cell.json",
+                           "{\"entries\": [{\"label\": \"A\", \"experiment\": \"" +
+                               std::string(UTOPIA_SOURCE_DIR) +
+                               "/experiments/mmdp_qmix.json\", \"set\": {\"algo.lrr\": 1}}], "
+                               "\"presets\": {\"quick\": {}}}"));
+  REQUIRE_THAT(e, Catch::Contains("cell A/seed1") && Catch::Contains("\"algo.lrr\""));
+}
+
+TEST_CASE("IQM, percentile and standard deviation against hand-computed values", "[bench]") {
+  // n = 8: floor(8 / 4) = 2 cut from each end -> mean of 3, 4, 5, 6.
+  REQUIRE(bench::interquartile_mean({8, 1, 7, 2, 6, 3, 5, 4}) == Approx(4.5));
+  // n = 5: one cut from each end -> mean of 2, 3, 10.
+  REQUIRE(bench::interquartile_mean({100, 2, 3, 10, -50}) == Approx(5.0));
+  // n = 3: nothing cut.
+  REQUIRE(bench::interquartile_mean({1, 2, 6}) == Approx(3.0));
+  // numpy.percentile([1, 2, 3, 4], 25) = 1.75, 97.5 -> 3.925.
+  REQUIRE(bench::percentile({4, 3, 2, 1}, 25) == Approx(1.75));
+  REQUIRE(bench::percentile({4, 3, 2, 1}, 97.5) == Approx(3.925));
+  REQUIRE(bench::standard_deviation({2, 4, 4, 4, 5, 5, 7, 9}) == Approx(2.138089935));
+}
+
+TEST_CASE("the stratified bootstrap resamples within each task", "[bench]") {
+  // Two tasks of two seeds; four resamples with scripted draws. Each resample draws two
+  // indices per task: the pooled four scores' IQM (n = 4: one cut from each end).
+  const std::vector<std::vector<double>> tasks = {{0, 10}, {100, 200}};
+  const std::vector<size_t> draws = {0, 0, 0, 0,   // {0, 0, 100, 100} -> IQM 50
+                                     1, 1, 1, 1,   // {10, 10, 200, 200} -> 105
+                                     0, 1, 0, 1,   // {0, 10, 100, 200} -> 55
+                                     1, 0, 1, 1};  // {10, 0, 200, 200} -> 105
+  size_t next = 0;
+  bench::IndexDraw draw = [&](size_t n) {
+    REQUIRE(n == 2);
+    return draws[next++];
+  };
+  bench::Interval ci = bench::bootstrap_iqm_interval(tasks, 4, draw, 0.5);
+  REQUIRE(next == draws.size());
+  // IQMs sorted {50, 55, 105, 105}: the 25th and 75th percentiles 53.75 and 105.
+  REQUIRE(ci.low == Approx(53.75));
+  REQUIRE(ci.high == Approx(105.0));
+  // Seeded: the same interval each time, holding the IQM of the data; constant data give
+  // a point.
+  bench::Interval a = bench::bootstrap_iqm_interval({{1, 2, 3, 4, 5}}, 500, 7);
+  bench::Interval b = bench::bootstrap_iqm_interval({{1, 2, 3, 4, 5}}, 500, 7);
+  REQUIRE(a.low == b.low);
+  REQUIRE(a.high == b.high);
+  REQUIRE(a.low <= 3.0);
+  REQUIRE(a.high >= 3.0);
+  bench::Interval point = bench::bootstrap_iqm_interval({{2, 2, 2}}, 100, 1);
+  REQUIRE(point.low == 2.0);
+  REQUIRE(point.high == 2.0);
+}
+
+TEST_CASE("steps to a threshold on hand-made curves", "[bench]") {
+  const std::vector<std::pair<int64_t, double>> rising = {
+      {0, 0.1}, {5000, 0.6}, {10000, 0.95}, {15000, 0.85}, {20000, 1.0}};
+  REQUIRE(bench::steps_to_threshold(rising, 0.9, true) == 10000);
+  REQUIRE(bench::steps_to_threshold(rising, 0.1, true) == 0);
+  REQUIRE_FALSE(bench::steps_to_threshold(rising, 1.01, true).has_value());
+  // Lower is better (an end step reaching the optimum 5).
+  const std::vector<std::pair<int64_t, double>> end_steps = {{200, 20}, {400, 7}, {600, 5}};
+  REQUIRE(bench::steps_to_threshold(end_steps, 5, false) == 600);
+  REQUIRE_FALSE(bench::steps_to_threshold({}, 5, false).has_value());
+}

@@ -1,0 +1,309 @@
+#include "utopia/bench/report.h"
+
+#include <spawn.h>
+#include <sys/wait.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <optional>
+#include <set>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include "utopia/bench/stats.h"
+#include "utopia/core/errors.h"
+#include "utopia/core/file_io.h"
+#include "utopia/runner/run_dir.h"
+
+#ifndef UTOPIA_PYTHON_DIR
+#define UTOPIA_PYTHON_DIR ""
+#endif
+
+extern char** environ;
+
+namespace utopia::bench {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+constexpr uint64_t kBootstrapSeed = 20211206;  // fixed: the same report every time
+
+struct CellData {
+  json record;  // from suite.json
+  std::vector<std::pair<int64_t, double>> curve, threshold_curve;
+  double wall_seconds = NAN, sps = NAN;
+  bool finished = false, present = false;
+};
+
+std::optional<double> number(const json& row, const std::string& key) {
+  auto it = row.find(key);
+  if (it == row.end() || !it->is_number()) return std::nullopt;
+  return it->get<double>();
+}
+
+CellData read_cell(const fs::path& dir, const json& record, const std::string& metric,
+                   const std::string& threshold_metric) {
+  CellData d;
+  d.record = record;
+  const fs::path run = dir / record.at("dir").get<std::string>();
+  std::ifstream in(run / "metrics.jsonl");
+  if (!in) return d;
+  d.present = true;
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    json row;
+    try {
+      row = json::parse(line);
+    } catch (const json::exception&) {
+      continue;  // a row cut by a kill: the run rewrites it on resume
+    }
+    const int64_t steps = row.value("env_steps", int64_t{0});
+    if (auto v = number(row, metric)) d.curve.emplace_back(steps, *v);
+    if (auto v = number(row, threshold_metric)) d.threshold_curve.emplace_back(steps, *v);
+  }
+  try {
+    json summary = runner::read_json_file((run / "summary.json").string());
+    d.wall_seconds = summary.value("wall_seconds", NAN);
+    d.sps = summary.value("sps", NAN);
+    d.finished = summary.value("finished", false);
+  } catch (const std::exception&) {
+  }
+  return d;
+}
+
+// The last evaluation at or before `budget` (0: the last one).
+std::optional<std::pair<int64_t, double>> at_budget(
+    const std::vector<std::pair<int64_t, double>>& curve, int64_t budget) {
+  std::optional<std::pair<int64_t, double>> out;
+  for (const auto& point : curve)
+    if (budget == 0 || point.first <= budget) out = point;
+  return out;
+}
+
+std::string group_of(const json& record) {
+  std::string out;
+  for (const json& axis : record.at("axes"))
+    out += (out.empty() ? "" : " ") + axis[0].get<std::string>() + "=" + axis[1].get<std::string>();
+  return out.empty() ? "-" : out;
+}
+
+std::string csv_field(const std::string& s) {
+  if (s.find_first_of(",\"\n") == std::string::npos) return s;
+  std::string out = "\"";
+  for (char c : s) out += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return out + "\"";
+}
+
+std::string num(double v, const char* format = "{:.4g}") {
+  return std::isfinite(v) ? fmt::format(fmt::runtime(format), v) : "";
+}
+
+std::string budget_name(int64_t b) { return b == 0 ? "final" : std::to_string(b); }
+
+}  // namespace
+
+std::string plotting_python() {
+  if (const char* p = std::getenv("UTOPIA_PYTHON"); p != nullptr && *p != '\0') return p;
+  if (fs::exists("/usr/bin/python3")) return "/usr/bin/python3";
+  return "python3";
+}
+
+std::string plot_script() { return (fs::path(UTOPIA_PYTHON_DIR) / "utopia_plot.py").string(); }
+
+std::string run_plot_script(const std::vector<std::string>& args) {
+  std::vector<std::string> storage = {plotting_python(), plot_script()};
+  storage.insert(storage.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (auto& a : storage) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  pid_t pid = -1;
+  int error = posix_spawnp(&pid, argv[0], nullptr, nullptr, argv.data(), environ);
+  if (error != 0) return fmt::format("cannot start {}: {}", storage[0], std::strerror(error));
+  int status = 0;
+  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  if (WIFEXITED(status) && WEXITSTATUS(status) == 0) return "";
+  return fmt::format("{} {} failed (status {}); its message is above", storage[0], storage[1],
+                     WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status));
+}
+
+ReportResult write_report(const std::string& suite_dir) {
+  const fs::path dir = suite_dir;
+  if (!fs::exists(dir / "suite.json"))
+    throw UserError(
+        fmt::format("\"{}\" is not a suite directory: it has no suite.json.", suite_dir));
+  const json suite = runner::read_json_file((dir / "suite.json").string());
+  const json& report = suite.at("report");
+  const std::string metric = report.at("metric").get<std::string>();
+  const bool higher = report.at("higher_is_better").get<bool>();
+  std::string threshold_metric = report.at("threshold_metric").get<std::string>();
+  if (threshold_metric.empty()) threshold_metric = metric;
+  // A plain double and a flag, not std::optional: GCC 12 warns falsely on the latter here.
+  const bool threshold = !report.at("threshold").is_null();
+  const double threshold_value = threshold ? report.at("threshold").get<double>() : 0.0;
+  std::vector<int64_t> budgets = report.at("budgets").get<std::vector<int64_t>>();
+  if (budgets.empty()) budgets = {0};
+  const int resamples = report.at("bootstrap_resamples").get<int>();
+
+  std::vector<CellData> cells;
+  for (const json& record : suite.at("cells"))
+    cells.push_back(read_cell(dir, record, metric, threshold_metric));
+
+  // results.csv: one row per cell and budget.
+  std::string csv =
+      "cell,label,group,seed,budget,env_steps,value,steps_to_threshold,wall_seconds,sps,"
+      "finished,dir\n";
+  // Scores per (label, budget) -> group -> seeds' values, in the suite's order.
+  std::vector<std::string> labels, groups;
+  std::map<std::string, std::map<std::string, std::map<int64_t, std::vector<double>>>> scores;
+  std::map<std::string, std::map<std::string, std::vector<std::optional<int64_t>>>> reached;
+  std::map<std::string, std::map<std::string, std::vector<double>>> walls, rates;
+  for (const CellData& c : cells) {
+    const std::string label = c.record.at("label").get<std::string>();
+    const std::string group = group_of(c.record);
+    if (std::find(labels.begin(), labels.end(), label) == labels.end()) labels.push_back(label);
+    if (std::find(groups.begin(), groups.end(), group) == groups.end()) groups.push_back(group);
+    if (!c.present) continue;
+    std::optional<int64_t> to_threshold;
+    if (threshold) to_threshold = steps_to_threshold(c.threshold_curve, threshold_value, higher);
+    reached[label][group].push_back(to_threshold);
+    walls[label][group].push_back(c.wall_seconds);
+    rates[label][group].push_back(c.sps);
+    for (int64_t b : budgets) {
+      auto point = at_budget(c.curve, b);
+      if (point) scores[label][group][b].push_back(point->second);
+      csv += fmt::format(
+          "{},{},{},{},{},{},{},{},{},{},{},{}\n", csv_field(c.record.at("id").get<std::string>()),
+          csv_field(label), csv_field(group), c.record.at("seed").get<uint64_t>(), budget_name(b),
+          point ? std::to_string(point->first) : "", point ? num(point->second, "{:.6g}") : "",
+          to_threshold ? std::to_string(*to_threshold) : "", num(c.wall_seconds, "{:.1f}"),
+          num(c.sps, "{:.1f}"), c.finished ? "true" : "false",
+          csv_field(c.record.at("dir").get<std::string>()));
+    }
+  }
+
+  // summary.csv and results.md.
+  std::string summary =
+      "label,group,budget,n,mean,std,iqm,iqm_ci_low,iqm_ci_high,reached,"
+      "median_steps_to_threshold,mean_wall_seconds,mean_sps\n";
+  std::string md = fmt::format(
+      "# {}\n\n{}\n\nPreset `{}`; metric `{}` ({} is better); IQM with "
+      "a 95% stratified-bootstrap interval ({} resamples), mean ± "
+      "standard deviation over seeds, and n seeds.\n",
+      fs::path(suite.at("suite").get<std::string>()).filename().string(),
+      suite.value("description", ""), suite.at("preset").get<std::string>(), metric,
+      higher ? "higher" : "lower", resamples);
+  const bool aggregate = groups.size() > 1;
+  for (int64_t b : budgets) {
+    md += fmt::format("\n## {} at {}\n\n| label |", metric,
+                      b == 0 ? "the end of each run" : fmt::format("{} env steps", b));
+    for (const auto& g : groups) md += " " + g + " |";
+    if (aggregate) md += " all (stratified) |";
+    md += "\n|---|";
+    for (size_t i = 0; i < groups.size() + (aggregate ? 1 : 0); ++i) md += "---|";
+    md += "\n";
+    for (const auto& label : labels) {
+      md += "| " + label + " |";
+      std::vector<std::vector<double>> tasks;
+      for (const auto& g : groups) {
+        const std::vector<double>& x = scores[label][g][b];
+        if (x.empty()) {
+          md += " n/a |";
+          continue;
+        }
+        tasks.push_back(x);
+        const Interval ci = bootstrap_iqm_interval({x}, resamples, kBootstrapSeed);
+        const double iqm = interquartile_mean(x);
+        md += fmt::format(" {} [{}, {}]; {} ± {} ({}) |", num(iqm), num(ci.low), num(ci.high),
+                          num(mean(x)), num(standard_deviation(x)), x.size());
+        const auto& r = reached[label][g];
+        std::vector<double> steps;
+        for (const auto& s : r)
+          if (s) steps.push_back(static_cast<double>(*s));
+        summary += fmt::format(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}\n", csv_field(label), csv_field(g),
+            budget_name(b), x.size(), num(mean(x), "{:.6g}"), num(standard_deviation(x), "{:.6g}"),
+            num(iqm, "{:.6g}"), num(ci.low, "{:.6g}"), num(ci.high, "{:.6g}"),
+            threshold ? fmt::format("{}/{}", steps.size(), r.size()) : "",
+            steps.empty() ? "" : num(percentile(steps, 50), "{:.0f}"),
+            num(mean(walls[label][g]), "{:.1f}"), num(mean(rates[label][g]), "{:.1f}"));
+      }
+      if (aggregate) {
+        if (tasks.size() == groups.size()) {
+          std::vector<double> pooled;
+          for (const auto& t : tasks) pooled.insert(pooled.end(), t.begin(), t.end());
+          const Interval ci = bootstrap_iqm_interval(tasks, resamples, kBootstrapSeed);
+          md += fmt::format(" {} [{}, {}] |", num(interquartile_mean(pooled)), num(ci.low),
+                            num(ci.high));
+        } else {
+          md += " n/a |";
+        }
+      }
+      md += "\n";
+    }
+  }
+  if (threshold) {
+    md += fmt::format(
+        "\n## env steps to {} {} {}\n\nSeeds that reached it, and the median of "
+        "their first evaluation at it.\n\n| label |",
+        threshold_metric, higher ? ">=" : "<=", threshold_value);
+    for (const auto& g : groups) md += " " + g + " |";
+    md += "\n|---|";
+    for (size_t i = 0; i < groups.size(); ++i) md += "---|";
+    md += "\n";
+    for (const auto& label : labels) {
+      md += "| " + label + " |";
+      for (const auto& g : groups) {
+        const auto& r = reached[label][g];
+        std::vector<double> steps;
+        for (const auto& s : r)
+          if (s) steps.push_back(static_cast<double>(*s));
+        md += r.empty()
+                  ? " n/a |"
+                  : fmt::format(
+                        " {}/{}{} |", steps.size(), r.size(),
+                        steps.empty() ? "" : ", median " + num(percentile(steps, 50), "{:.0f}"));
+      }
+      md += "\n";
+    }
+  }
+  md += "\n## wall time per run and SPS (mean over seeds)\n\n| label |";
+  for (const auto& g : groups) md += " " + g + " |";
+  md += "\n|---|";
+  for (size_t i = 0; i < groups.size(); ++i) md += "---|";
+  md += "\n";
+  for (const auto& label : labels) {
+    md += "| " + label + " |";
+    for (const auto& g : groups) {
+      const auto& w = walls[label][g];
+      md += w.empty() ? " n/a |"
+                      : fmt::format(" {} s, {} SPS |", num(mean(w), "{:.0f}"),
+                                    num(mean(rates[label][g]), "{:.0f}"));
+    }
+    md += "\n";
+  }
+  int missing = 0;
+  for (const CellData& c : cells) missing += !c.present || !c.finished;
+  if (missing > 0)
+    md += fmt::format("\n{} of {} cells have not finished; the tables hold what they have.\n",
+                      missing, cells.size());
+
+  ReportResult result;
+  for (const auto& [name, contents] : std::vector<std::pair<std::string, std::string>>{
+           {"results.csv", csv}, {"summary.csv", summary}, {"results.md", md}}) {
+    write_file_atomically((dir / name).string(), contents);
+    result.written.push_back((dir / name).string());
+  }
+  result.plot_problem = run_plot_script({"suite", dir.string(), "--metric", metric});
+  if (result.plot_problem.empty()) result.written.push_back((dir / "index.html").string());
+  return result;
+}
+
+}  // namespace utopia::bench
