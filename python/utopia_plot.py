@@ -42,16 +42,27 @@ def read_curve(run_dir, metric):
     return points
 
 
+def value_at(curve, x):
+    """The value of the last evaluation at or before env step x (curves are sorted)."""
+    value = None
+    for steps, v in curve:
+        if steps > x:
+            break
+        value = v
+    return value
+
+
 def mean_and_std(curves):
-    """Mean and standard deviation over seeds at the env steps every seed evaluated."""
-    common = None
-    for curve in curves:
-        steps = {s for s, _ in curve}
-        common = steps if common is None else common & steps
-    xs = sorted(common or [])
+    """Mean and standard deviation over seeds on the union of their evaluation steps,
+    each seed holding its last evaluation (seeds evaluate at slightly different steps:
+    evaluations fall on batch boundaries), from where every seed has one to where the
+    first ends."""
+    start = max(curve[0][0] for curve in curves)
+    end = min(curve[-1][0] for curve in curves)
+    xs = sorted({s for curve in curves for s, _ in curve if start <= s <= end})
     means, stds = [], []
     for x in xs:
-        values = [dict(curve)[x] for curve in curves]
+        values = [value_at(curve, x) for curve in curves]
         m = sum(values) / len(values)
         var = sum((v - m) ** 2 for v in values) / (len(values) - 1) if len(values) > 1 else 0.0
         means.append(m)

@@ -33,6 +33,13 @@ catch_discover_tests(test_lib PROPERTIES TIMEOUT 600)
 # The command line: exit codes and messages.
 include(${CMAKE_CURRENT_SOURCE_DIR}/cli_tests.cmake)
 
-# The Python side of the external-env bridge (standard library only).
+# The Python side: the external-env bridge and the plotting script. Debian's python3 when
+# present (numpy and matplotlib come from Debian packages); tests needing them skip
+# elsewhere.
+if(EXISTS /usr/bin/python3)
+  set(UTOPIA_TEST_PYTHON /usr/bin/python3)
+else()
+  set(UTOPIA_TEST_PYTHON python3)
+endif()
 add_test(NAME python.utopia_env
-         COMMAND python3 -m unittest discover -s ${CMAKE_CURRENT_SOURCE_DIR}/python -v)
+         COMMAND ${UTOPIA_TEST_PYTHON} -m unittest discover -s ${CMAKE_CURRENT_SOURCE_DIR}/python -v)

@@ -66,6 +66,31 @@ TEST_CASE("a suite expands into entries x axis values x seeds, preset applied", 
   REQUIRE(one_seed.cells[0].id == "QMIX/reward=20/seed5");
 }
 
+TEST_CASE("axes of named variants, value labels and per-entry preset overrides", "[bench]") {
+  const std::string experiments = std::string(UTOPIA_SOURCE_DIR) + "/experiments/";
+  bench::Suite suite = bench::load_suite(write_suite("suite_variants.json", R"({
+        "entries": [{"label": "QMIX", "experiment": ")" + experiments + R"(mmdp_qmix.json"},
+                    {"label": "UTOPIA", "experiment": ")" + experiments + R"(mmdp_utopia.json"}],
+        "axes": [{"name": "noise", "variants": [
+                   {"label": "none", "set": {"env.wrappers": []}},
+                   {"label": "k=4", "set": {"env.wrappers": [{"name": "distractors", "k": 4}]}}]},
+                 {"name": "reward", "key": "env.goal_reward", "values": [20, 1],
+                  "labels": ["big", "small"]}],
+        "presets": {"quick": {"set": {"train.env_steps": 100},
+                              "set_for": {"UTOPIA": {"algo.prefill_steps": 50}}}}})"),
+                                         {}, "quick");
+  REQUIRE(suite.cells.size() == 8);  // 2 entries x 2 variants x 2 rewards x seed 1
+  REQUIRE(suite.cells[0].id == "QMIX/noise=none/reward=big/seed1");
+  REQUIRE(suite.cells[0].config["env"]["wrappers"].empty());
+  REQUIRE(suite.cells[3].id == "QMIX/noise=k=4/reward=small/seed1");
+  REQUIRE(suite.cells[3].config["env"]["wrappers"][0]["k"] == 4);
+  REQUIRE(suite.cells[3].config["env"]["goal_reward"] == 1);
+  REQUIRE(suite.cells[3].dir == "runs/QMIX/noise=k=4/reward=small/seed1");
+  REQUIRE(suite.cells[4].label == "UTOPIA");
+  REQUIRE(suite.cells[4].config["algo"]["prefill_steps"] == 50);
+  REQUIRE(suite.cells[4].env_steps == 100);
+}
+
 TEST_CASE("bad suite files name the key and the file", "[bench]") {
   std::string e = error_of(write_suite("suite_unknown_key.json", R"({"entriez": []})"));
   REQUIRE_THAT(e, Catch::Contains("unknown config key \"entriez\"") &&

@@ -1,6 +1,8 @@
 #include "utopia/bench/suite.h"
 
+#include <algorithm>
 #include <filesystem>
+#include <map>
 
 #include <fmt/format.h>
 
@@ -21,14 +23,17 @@ struct Entry {
   std::vector<std::string> overrides;
 };
 
+// One axis of the grid: each value has a label (the tables' column) and the overrides it
+// applies: `key` with `values` (and optional `labels`), or `variants` of named sets.
 struct Axis {
-  std::string name, key;
-  std::vector<json> values;
+  std::string name;
+  std::vector<std::pair<std::string, std::vector<std::string>>> values;
 };
 
 struct Preset {
   std::vector<int64_t> seeds;
   std::vector<std::string> overrides;
+  std::map<std::string, std::vector<std::string>> overrides_for;  // by entry label
   std::vector<int64_t> budgets;
 };
 
@@ -48,7 +53,8 @@ std::string text_of(const json& value) {
   return value.is_string() ? value.get<std::string>() : value.dump();
 }
 
-Preset read_preset(const json& presets, const std::string& name) {
+Preset read_preset(const json& presets, const std::string& name,
+                   const std::vector<std::string>& labels) {
   if (!presets.is_object() || presets.empty())
     throw ConfigError(
         "config key \"presets\" is missing: a suite names its budgets per preset, "
@@ -66,6 +72,19 @@ Preset read_preset(const json& presets, const std::string& name) {
   Preset p;
   p.seeds = reader.integer_list("seeds", {}, 0);
   p.overrides = overrides_of(reader, "set");
+  // {"UTOPIA": {"algo.prefill_steps": 1000}}: keys only some entries' algorithms have.
+  const json per_entry = reader.value("set_for", json::object());
+  if (!per_entry.is_object())
+    throw ConfigError(fmt::format("config key \"{}\" must be an object of entry labels.",
+                                  reader.key_path("set_for")));
+  for (auto e = per_entry.begin(); e != per_entry.end(); ++e) {
+    if (std::find(labels.begin(), labels.end(), e.key()) == labels.end())
+      throw ConfigError(fmt::format("config key \"{}.{}\" names no entry of the suite.",
+                                    reader.key_path("set_for"), e.key()));
+    json entry_resolved = json::object();
+    ConfigReader entry(per_entry, entry_resolved, reader.key_path("set_for"));
+    p.overrides_for[e.key()] = overrides_of(entry, e.key());
+  }
   p.budgets = reader.integer_list("budgets", {}, 1);
   check_unknown_keys(*it, resolved, "presets." + name);
   return p;
@@ -138,19 +157,42 @@ Suite load_suite(const std::string& path, const std::vector<std::string>& sets,
     std::vector<Axis> axes;
     for (ConfigReader& a : root.section_list("axes")) {
       Axis axis;
-      axis.key = a.text("key", "");
-      if (axis.key.empty())
+      const std::string key = a.text("key", "");
+      axis.name = a.text("name", key);
+      std::vector<ConfigReader> variants = a.section_list("variants");
+      if (key.empty() == variants.empty())
+        throw ConfigError(fmt::format(
+            "config key \"{}\": an axis has either a \"key\" with its \"values\" (e.g. "
+            "\"env.map\", [\"3m\", \"8m\"]) or \"variants\", each a \"label\" and a \"set\".",
+            a.key_path(key.empty() ? "key" : "variants")));
+      if (axis.name.empty())
         throw ConfigError(
-            fmt::format("config key \"{}\" is missing: an axis names the "
-                        "experiment key it varies, e.g. \"env.map\".",
-                        a.key_path("key")));
-      axis.name = a.text("name", axis.key);
-      json values = a.value("values", json::array());
-      if (!values.is_array() || values.empty())
-        throw ConfigError(
-            fmt::format("config key \"{}\" must be a non-empty array of the values the axis takes.",
-                        a.key_path("values")));
-      axis.values = values.get<std::vector<json>>();
+            fmt::format("config key \"{}\" is missing: an axis of variants "
+                        "needs a name.",
+                        a.key_path("name")));
+      for (ConfigReader& v : variants) {
+        std::string label = v.text("label", "");
+        if (label.empty())
+          throw ConfigError(
+              fmt::format("config key \"{}\" is missing: every variant needs a "
+                          "label.",
+                          v.key_path("label")));
+        axis.values.emplace_back(label, overrides_of(v, "set"));
+      }
+      if (!key.empty()) {
+        json values = a.value("values", json::array());
+        if (!values.is_array() || values.empty())
+          throw ConfigError(fmt::format(
+              "config key \"{}\" must be a non-empty array of the values the axis takes.",
+              a.key_path("values")));
+        std::vector<std::string> labels = a.text_list("labels", {});
+        if (!labels.empty() && labels.size() != values.size())
+          throw ConfigError(fmt::format("config key \"{}\" must name each of the {} values.",
+                                        a.key_path("labels"), values.size()));
+        for (size_t i = 0; i < values.size(); ++i)
+          axis.values.emplace_back(labels.empty() ? text_of(values[i]) : labels[i],
+                                   std::vector<std::string>{key + "=" + values[i].dump()});
+      }
       axes.push_back(std::move(axis));
     }
 
@@ -167,7 +209,9 @@ Suite load_suite(const std::string& path, const std::vector<std::string>& sets,
     check_unknown_keys(input, resolved);  // before the checks below: a typo explains them
     if (entries.empty())
       throw ConfigError("config key \"entries\" is missing or empty: the grid has no cells.");
-    Preset preset = read_preset(presets, preset_name);
+    std::vector<std::string> labels;
+    for (const Entry& e : entries) labels.push_back(e.label);
+    Preset preset = read_preset(presets, preset_name, labels);
     if (!preset.seeds.empty()) seeds = preset.seeds;
     if (seeds.empty()) throw ConfigError("config key \"seeds\" is empty: the grid has no cells.");
     r.budgets = preset.budgets;
@@ -193,12 +237,14 @@ Suite load_suite(const std::string& path, const std::vector<std::string>& sets,
           cell.overrides = entry.overrides;
           cell.dir = "runs/" + slug(entry.label);
           for (size_t a = 0; a < axes.size(); ++a) {
-            const json& value = axes[a].values[combo[a]];
-            cell.axes.emplace_back(axes[a].name, text_of(value));
-            cell.overrides.push_back(axes[a].key + "=" + value.dump());
-            cell.dir += "/" + slug(axes[a].name + "=" + text_of(value));
+            const auto& [value_label, value_overrides] = axes[a].values[combo[a]];
+            cell.axes.emplace_back(axes[a].name, value_label);
+            for (const auto& o : value_overrides) cell.overrides.push_back(o);
+            cell.dir += "/" + slug(axes[a].name + "=" + value_label);
           }
           for (const auto& o : preset.overrides) cell.overrides.push_back(o);
+          if (auto f = preset.overrides_for.find(entry.label); f != preset.overrides_for.end())
+            for (const auto& o : f->second) cell.overrides.push_back(o);
           cell.overrides.push_back("train.threads=1");  // cells run side by side
           cell.dir += fmt::format("/seed{}", seed);
           cell.id = cell.label;

@@ -16,6 +16,7 @@
 #include "utopia/algos/registry.h"
 #include "utopia/bench/bench_runner.h"
 #include "utopia/bench/report.h"
+#include "utopia/bench/suite.h"
 #include "utopia/core/config.h"
 #include "utopia/core/errors.h"
 #include "utopia/core/experiment_file.h"
@@ -301,6 +302,16 @@ int cmd_bench(bench::BenchOptions options) {
   return r.failed > 0 ? kExitFailed : kExitOk;
 }
 
+int cmd_bench_list(const bench::BenchOptions& options) {
+  bench::Suite suite = bench::load_suite(options.suite, options.sets, options.preset);
+  for (const bench::Cell& c : suite.cells)
+    std::printf("%-40s %-28s env_steps %-8lld episodes %lld\n", c.id.c_str(),
+                fs::path(c.experiment).filename().c_str(), static_cast<long long>(c.env_steps),
+                static_cast<long long>(c.episodes));
+  std::printf("%zu cells (%s preset)\n", suite.cells.size(), suite.preset.c_str());
+  return kExitOk;
+}
+
 int cmd_report(const std::string& dir) {
   print_report(bench::write_report(dir));
   return kExitOk;
@@ -423,6 +434,8 @@ int main(int argc, char** argv) {
                         "suite directory (default bench/<suite>-<preset>)");
   bench_cmd->add_option("--set", bench_options.sets, "override a suite key: PATH=VALUE");
   bench_cmd->add_flag("--quiet", bench_options.quiet, "no progress line");
+  bool bench_list = false;
+  bench_cmd->add_flag("--list", bench_list, "validate the suite and list its cells; run nothing");
 
   std::string report_dir;
   CLI::App* report = app.add_subcommand(
@@ -450,7 +463,8 @@ int main(int argc, char** argv) {
     if (eval->parsed()) return cmd_eval(run_dir, episodes, which);
     if (digest->parsed()) return cmd_digest(run_dir, which);
     if (list->parsed()) return cmd_list();
-    if (bench_cmd->parsed()) return cmd_bench(bench_options);
+    if (bench_cmd->parsed())
+      return bench_list ? cmd_bench_list(bench_options) : cmd_bench(bench_options);
     if (report->parsed()) return cmd_report(report_dir);
     if (plot->parsed()) return cmd_plot(plot_runs, plot_out, plot_metric);
     if (inspect->parsed()) return cmd_inspect_filter(run_dir, inspect_options, inspect_json);
