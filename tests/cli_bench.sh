@@ -18,6 +18,9 @@ values() { cut -d, -f1-8,11- "$1/results.csv"; }
 [ "$(grep -c '"state": "done"' "$dir/whole/status.json")" = 12 ] || fail "not 12 cells done"
 [ "$(wc -l < "$dir/whole/results.csv")" = 25 ] || fail "results.csv does not hold 12 x 2 rows"
 grep -q "^| QMIX |" "$dir/whole/results.md" || fail "results.md has no QMIX row"
+# The value at a budget is the first evaluation at or past it (a batch boundary).
+[ "$(awk -F, '$5 == 300 && $6 >= 300 && $6 < 400' "$dir/whole/results.csv" | wc -l)" = 12 ] ||
+  fail "budget 300 rows are not the evaluations just past 300: $(grep ',300,' "$dir/whole/results.csv")"
 
 # 2. Stopped by SIGTERM once two cells are done, then resumed with the same command.
 "$utopia" bench "$suite" --preset full --jobs 2 --out "$dir/parts" --quiet > "$dir.parts.txt" 2>&1 &

@@ -71,49 +71,48 @@ TEST_CASE("a second signal after the state is saved exits 130", "[signals]") {
   REQUIRE(WEXITSTATUS(status) == utopia::kExitStopped);
 }
 
-TEST_CASE("a second signal ends the registered child groups", "[signals]") {
+// Forks a process that installs the handlers, starts a `sleep` in its own group,
+// registers it and then runs `ending` (which must end the process); returns the wait
+// status, with the sleeper's PID in `sleeper`.
+template <typename Ending>
+int status_with_registered_sleeper(Ending ending, pid_t& sleeper) {
   int pipe_fds[2];
   REQUIRE(::pipe(pipe_fds) == 0);
   pid_t pid = ::fork();
   if (pid == 0) {
     utopia::install_stop_handlers();
-    pid_t sleeper = start_sleeper_group();
-    utopia::register_child_group(sleeper);
-    (void)!::write(pipe_fds[1], &sleeper, sizeof sleeper);
-    ::raise(SIGTERM);
-    ::raise(SIGTERM);
-    ::_exit(91);
+    pid_t child = start_sleeper_group();
+    utopia::register_child_group(child);
+    (void)!::write(pipe_fds[1], &child, sizeof child);
+    ending();
+    ::_exit(91);  // not reached
   }
-  pid_t sleeper = 0;
   REQUIRE(::read(pipe_fds[0], &sleeper, sizeof sleeper) == sizeof sleeper);
+  ::close(pipe_fds[0]);
+  ::close(pipe_fds[1]);
   int status = 0;
   ::waitpid(pid, &status, 0);
+  return status;
+}
+
+TEST_CASE("a second signal ends the registered child groups", "[signals]") {
+  pid_t sleeper = 0;
+  int status = status_with_registered_sleeper(
+      [] {
+        ::raise(SIGTERM);
+        ::raise(SIGTERM);
+      },
+      sleeper);
+  REQUIRE(WIFEXITED(status));
   REQUIRE(WEXITSTATUS(status) == utopia::kExitStoppedAtOnce);
   // The sleeper was the forked process's child: now an orphan, killed by SIGKILL.
   REQUIRE(ended_within_5s(sleeper));
-  ::close(pipe_fds[0]);
-  ::close(pipe_fds[1]);
 }
 
 TEST_CASE("a crash ends the registered child groups before dying of its signal", "[signals]") {
-  int pipe_fds[2];
-  REQUIRE(::pipe(pipe_fds) == 0);
-  pid_t pid = ::fork();
-  if (pid == 0) {
-    utopia::install_stop_handlers();
-    pid_t sleeper = start_sleeper_group();
-    utopia::register_child_group(sleeper);
-    (void)!::write(pipe_fds[1], &sleeper, sizeof sleeper);
-    ::raise(SIGABRT);
-    ::_exit(91);
-  }
   pid_t sleeper = 0;
-  REQUIRE(::read(pipe_fds[0], &sleeper, sizeof sleeper) == sizeof sleeper);
-  int status = 0;
-  ::waitpid(pid, &status, 0);
+  int status = status_with_registered_sleeper([] { ::raise(SIGABRT); }, sleeper);
   REQUIRE(WIFSIGNALED(status));
   REQUIRE(WTERMSIG(status) == SIGABRT);
   REQUIRE(ended_within_5s(sleeper));
-  ::close(pipe_fds[0]);
-  ::close(pipe_fds[1]);
 }

@@ -78,13 +78,15 @@ CellData read_cell(const fs::path& dir, const json& record, const std::string& m
   return d;
 }
 
-// The last evaluation at or before `budget` (0: the last one).
+// The evaluation at `budget`: the first at or after it (evaluations fall on batch
+// boundaries, a few steps past their due point); 0: the last one.
 std::optional<std::pair<int64_t, double>> at_budget(
     const std::vector<std::pair<int64_t, double>>& curve, int64_t budget) {
-  std::optional<std::pair<int64_t, double>> out;
+  if (curve.empty()) return std::nullopt;
+  if (budget == 0) return curve.back();
   for (const auto& point : curve)
-    if (budget == 0 || point.first <= budget) out = point;
-  return out;
+    if (point.first >= budget) return point;
+  return std::nullopt;  // the run has not reached the budget
 }
 
 std::string group_of(const json& record) {
@@ -106,6 +108,24 @@ std::string num(double v, const char* format = "{:.4g}") {
 }
 
 std::string budget_name(int64_t b) { return b == 0 ? "final" : std::to_string(b); }
+
+// The env steps of the seeds that reached the threshold.
+std::vector<double> reached_steps(const std::vector<std::optional<int64_t>>& per_seed) {
+  std::vector<double> steps;
+  for (const auto& s : per_seed)
+    if (s) steps.push_back(static_cast<double>(*s));
+  return steps;
+}
+
+// "| label | g1 | g2 |\n|---|---|---|\n" (and `extra` more columns).
+std::string table_header(const std::vector<std::string>& groups, const std::string& extra = "") {
+  std::string md = "| label |";
+  for (const auto& g : groups) md += " " + g + " |";
+  if (!extra.empty()) md += " " + extra + " |";
+  md += "\n|---|";
+  for (size_t i = 0; i < groups.size() + (extra.empty() ? 0 : 1); ++i) md += "---|";
+  return md + "\n";
+}
 
 }  // namespace
 
@@ -202,13 +222,9 @@ ReportResult write_report(const std::string& suite_dir) {
       higher ? "higher" : "lower", resamples);
   const bool aggregate = groups.size() > 1;
   for (int64_t b : budgets) {
-    md += fmt::format("\n## {} at {}\n\n| label |", metric,
+    md += fmt::format("\n## {} at {}\n\n", metric,
                       b == 0 ? "the end of each run" : fmt::format("{} env steps", b));
-    for (const auto& g : groups) md += " " + g + " |";
-    if (aggregate) md += " all (stratified) |";
-    md += "\n|---|";
-    for (size_t i = 0; i < groups.size() + (aggregate ? 1 : 0); ++i) md += "---|";
-    md += "\n";
+    md += table_header(groups, aggregate ? "all (stratified)" : "");
     for (const auto& label : labels) {
       md += "| " + label + " |";
       std::vector<std::vector<double>> tasks;
@@ -224,9 +240,7 @@ ReportResult write_report(const std::string& suite_dir) {
         md += fmt::format(" {} [{}, {}]; {} ± {} ({}) |", num(iqm), num(ci.low), num(ci.high),
                           num(mean(x)), num(standard_deviation(x)), x.size());
         const auto& r = reached[label][g];
-        std::vector<double> steps;
-        for (const auto& s : r)
-          if (s) steps.push_back(static_cast<double>(*s));
+        const std::vector<double> steps = reached_steps(r);
         summary += fmt::format(
             "{},{},{},{},{},{},{},{},{},{},{},{},{}\n", csv_field(label), csv_field(g),
             budget_name(b), x.size(), num(mean(x), "{:.6g}"), num(standard_deviation(x), "{:.6g}"),
@@ -252,19 +266,14 @@ ReportResult write_report(const std::string& suite_dir) {
   if (threshold) {
     md += fmt::format(
         "\n## env steps to {} {} {}\n\nSeeds that reached it, and the median of "
-        "their first evaluation at it.\n\n| label |",
+        "their first evaluation at it.\n\n",
         threshold_metric, higher ? ">=" : "<=", threshold_value);
-    for (const auto& g : groups) md += " " + g + " |";
-    md += "\n|---|";
-    for (size_t i = 0; i < groups.size(); ++i) md += "---|";
-    md += "\n";
+    md += table_header(groups);
     for (const auto& label : labels) {
       md += "| " + label + " |";
       for (const auto& g : groups) {
         const auto& r = reached[label][g];
-        std::vector<double> steps;
-        for (const auto& s : r)
-          if (s) steps.push_back(static_cast<double>(*s));
+        const std::vector<double> steps = reached_steps(r);
         md += r.empty()
                   ? " n/a |"
                   : fmt::format(
@@ -274,11 +283,7 @@ ReportResult write_report(const std::string& suite_dir) {
       md += "\n";
     }
   }
-  md += "\n## wall time per run and SPS (mean over seeds)\n\n| label |";
-  for (const auto& g : groups) md += " " + g + " |";
-  md += "\n|---|";
-  for (size_t i = 0; i < groups.size(); ++i) md += "---|";
-  md += "\n";
+  md += "\n## wall time per run and SPS (mean over seeds)\n\n" + table_header(groups);
   for (const auto& label : labels) {
     md += "| " + label + " |";
     for (const auto& g : groups) {

@@ -17,7 +17,7 @@ namespace utopia::bench {
 struct ReportOptions {
   std::string metric = "eval/return_mean";  // a metrics column
   bool higher_is_better = true;
-  std::vector<int64_t> budgets;     // env steps; empty: each run's last evaluation
+  std::vector<int64_t> budgets;  // env steps (the first evaluation at or past each); empty: the last
   std::optional<double> threshold;  // steps to reach it (>= or <=, by the above)
   std::string threshold_metric;     // "" = `metric`
   int bootstrap_resamples = 2000;
