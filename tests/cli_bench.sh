@@ -61,8 +61,7 @@ code=$?
 [ "$code" = 1 ] || fail "a suite with a failing cell exited $code: $(cat "$dir.failing.txt")"
 grep -q '"state": "failed"' "$dir/failing/status.json" || fail "the failure is not recorded"
 grep -q '"exit_code": 1' "$dir/failing/status.json" || fail "no exit code recorded"
-grep -q '"error": "failed: the external env `false` did not' "$dir/failing/status.json" ||
-  grep -q '"error": "failed: the external env `false`' "$dir/failing/status.json" ||
+grep -q '"error": "error: the external env `false`' "$dir/failing/status.json" ||
   fail "no error recorded: $(cat "$dir/failing/status.json")"
 grep -q '"state": "done"' "$dir/failing/status.json" || fail "the good cell did not finish"
 

@@ -147,9 +147,7 @@ std::string error_line(const fs::path& log) {
   while (std::getline(in, line)) {
     if (line.empty()) continue;
     last = line;
-    if (line.rfind("error:", 0) == 0 || line.rfind("failed:", 0) == 0 ||
-        line.rfind("stopped:", 0) == 0)
-      found = line;
+    if (line.rfind("error:", 0) == 0 || line.rfind("stopped:", 0) == 0) found = line;
   }
   std::string out = found.empty() ? last : found;
   return out.size() > 300 ? out.substr(0, 300) + "..." : out;

@@ -480,7 +480,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "stopped: %s\n", e.what());
     return kExitStopped;
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "failed: %s\n", e.what());
+    std::fprintf(stderr, "error: %s\n", e.what());
     return kExitFailed;
   }
   return 0;
