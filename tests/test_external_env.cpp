@@ -322,6 +322,24 @@ TEST_CASE("a stop signal ends the wait on a hung child within seconds, and the c
   REQUIRE(process_gone(child));
 }
 
+TEST_CASE("after a stop signal a child that answers is still served", "[external]") {
+  // The trainer finishes its batch after a signal; a responsive env must not be cut off
+  // even once the grace has passed since the signal.
+  envs::ExternalEnv env(faulty("--fault crash --at step --after 99"));
+  request_stop_for_test();
+  std::this_thread::sleep_for(std::chrono::milliseconds(3300));
+  bool served = true;
+  try {
+    env.reset(1);
+    const int64_t actions[2] = {1, 0};
+    for (int i = 0; i < 5; ++i) env.step(actions);
+  } catch (const Interrupted&) {
+    served = false;
+  }
+  clear_stop_for_test();
+  REQUIRE(served);
+}
+
 TEST_CASE("a handshake timeout names the setting that applied", "[external]") {
   envs::ExternalEnvOptions o = faulty("--fault hang --at hello");
   o.startup_timeout_seconds = 0.5;
