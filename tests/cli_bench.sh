@@ -22,6 +22,17 @@ grep -q "^| QMIX |" "$dir/whole/results.md" || fail "results.md has no QMIX row"
 [ "$(awk -F, '$5 == 300 && $6 >= 300 && $6 < 400' "$dir/whole/results.csv" | wc -l)" = 12 ] ||
   fail "budget 300 rows are not the evaluations just past 300: $(grep ',300,' "$dir/whole/results.csv")"
 
+# utopia plot on single runs (where the plotting Python has matplotlib).
+if /usr/bin/python3 -c "import matplotlib" 2> /dev/null; then
+  "$utopia" plot "$dir/whole/runs/QMIX/reward=20/seed1" "$dir/whole/runs/VDN/reward=20/seed1" \
+    --out "$dir/plot" > "$dir.plot.txt" 2>&1 || fail "utopia plot failed: $(cat "$dir.plot.txt")"
+  [ "$(head -c 4 "$dir/plot/curves.png" | od -An -c | tr -d ' ')" = "211PNG" ] ||
+    fail "curves.png is not a PNG"
+  grep -q "<svg" "$dir/plot/curves.svg" || fail "curves.svg is not SVG"
+fi
+"$utopia" plot "$dir/nowhere" > "$dir.noplot.txt" 2>&1
+[ $? = 2 ] || fail "utopia plot of a missing run did not exit 2"
+
 # 2. Stopped by SIGTERM once two cells are done, then resumed with the same command.
 "$utopia" bench "$suite" --preset full --jobs 2 --out "$dir/parts" --quiet > "$dir.parts.txt" 2>&1 &
 bench=$!
