@@ -22,8 +22,8 @@ row "4. NaN from an external env" $u run $X/external/mmdp_qmix.json --out nan --
 kill -TERM $b; wait $b; echo "|   the running run after SIGTERM | $? | (checkpoint saved) |"
 ( sleep 2; pkill -TERM -f "eval base" ) & row "5. eval, SIGTERM after 2 s" $u eval base --episodes 2000000
 hung='env.command=["python3","-m","utopia_env","mmdp","--step-delay-ms","600000"]'
-( sleep 3; pkill -TERM -f "out hung1" ) & row "6. SIGTERM while the env hangs" $u run $X/external/mmdp_qmix.json --out hung1 --quiet --set "$hung" --set env.timeout_seconds=3600
-( sleep 3; pkill -INT -f "out hung2"; sleep 0.5; pkill -INT -f "out hung2" ) & row "8. two SIGINTs while the env hangs" $u run $X/external/mmdp_qmix.json --out hung2 --quiet --set "$hung" --set env.timeout_seconds=3600
+( sleep 6; pkill -TERM -f "out hung1" ) & row "6. SIGTERM while the env hangs" $u run $X/external/mmdp_qmix.json --out hung1 --quiet --set "$hung" --set env.timeout_seconds=3600
+( sleep 6; pkill -INT -f "out hung2"; sleep 0.5; pkill -INT -f "out hung2" ) & row "8. two SIGINTs while the env hangs" $u run $X/external/mmdp_qmix.json --out hung2 --quiet --set "$hung" --set env.timeout_seconds=3600
 ( sleep 3; pkill -TERM -f "out two"; sleep 0.3; pkill -TERM -f "out two" ) & row "8. two SIGTERMs mid-run (in-process env)" $u run $X/smacsim_3m_utopia.json --out two --quiet
 python3 -c "print('{\"name\": ' + '['*70000 + ']'*70000 + '}')" > deep.json
 row "9. value nested 70,000 deep" $u run deep.json
