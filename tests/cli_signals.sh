@@ -18,8 +18,13 @@ start_hung_run() {
     --set "env.command=[\"python3\",\"-m\",\"utopia_env\",\"mmdp\",\"--step-delay-ms\",\"600000\",\"--spawn-grandchild\",\"$out.pid\"]" \
     --set env.timeout_seconds=3600 > "$out.txt" 2>&1 &
   run=$!
-  # The first server answers only the spec query and goes; the run's own one stays.
-  sleep 1.5
+  # The first server answers only the spec query and goes; the run's own one is started
+  # before the trainer logs "starting", and the run is in its first step soon after.
+  for _ in $(seq 600); do
+    grep -q "starting" "$out/log.txt" 2> /dev/null && break
+    sleep 0.05
+  done
+  sleep 1
   for _ in $(seq 200); do
     grandchild=$(cat "$out.pid" 2> /dev/null)
     server=$(awk '{print $4}' "/proc/$grandchild/stat" 2> /dev/null)

@@ -6,6 +6,7 @@
 #include <catch2/catch.hpp>
 
 #include "run_test_util.h"
+#include "utopia/bench/suite.h"
 #include "utopia/core/checkpoint_file.h"
 #include "utopia/core/metrics.h"
 #include "utopia/runner/checkpoint.h"
@@ -39,7 +40,8 @@ TEST_CASE("every shipped experiment file runs at a tiny budget", "[runner][exper
   std::vector<fs::path> files;
   for (const auto& entry :
        fs::recursive_directory_iterator(fs::path(UTOPIA_SOURCE_DIR) / "experiments"))
-    if (entry.path().extension() == ".json") files.push_back(entry.path());
+    if (entry.path().extension() == ".json" && entry.path().parent_path().filename() != "suites")
+      files.push_back(entry.path());
   std::sort(files.begin(), files.end());
   REQUIRE(files.size() >= 6);
   for (const auto& file : files) {
@@ -84,4 +86,20 @@ TEST_CASE("every shipped experiment file runs at a tiny budget", "[runner][exper
     auto ev = runner::evaluate(*algorithm, x.make_env, 2, runner::eval_seed(x.train.seed));
     REQUIRE(ev.return_mean == Approx(result.summary["eval_return_mean"].get<double>()));
   }
+}
+
+TEST_CASE("every shipped suite validates every cell under each preset", "[bench][experiments]") {
+  int suites = 0;
+  for (const auto& entry :
+       fs::directory_iterator(fs::path(UTOPIA_SOURCE_DIR) / "experiments" / "suites")) {
+    if (entry.path().extension() != ".json") continue;
+    ++suites;
+    for (const char* preset : {"quick", "full"}) {
+      INFO("suite " << entry.path().string() << ", preset " << preset);
+      bench::Suite suite = bench::load_suite(entry.path().string(), {}, preset);
+      REQUIRE_FALSE(suite.description.empty());
+      REQUIRE_FALSE(suite.cells.empty());
+    }
+  }
+  REQUIRE(suites >= 6);
 }

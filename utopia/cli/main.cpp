@@ -332,6 +332,9 @@ int cmd_plot(const std::vector<std::string>& run_dirs, const std::string& out,
 }  // namespace
 
 int main(int argc, char** argv) {
+  // First: a signal during start-up (loading LibTorch, reading a run) is a stop request
+  // too, honoured at the first check, not a kill by the default action.
+  install_stop_handlers();
   CLI::App app{"utopia: model-based cooperative multi-agent RL on LibTorch"};
   app.require_subcommand(1);
 
@@ -457,7 +460,6 @@ int main(int argc, char** argv) {
   }
 
   try {
-    install_stop_handlers();
     if (run->parsed()) return cmd_run(file, sets, seed, out, quiet);
     if (resume->parsed()) return cmd_resume(run_dir, env_steps, resume_episodes, quiet);
     if (eval->parsed()) return cmd_eval(run_dir, episodes, which);
