@@ -23,6 +23,7 @@
 #include "utopia/core/errors.h"
 #include "utopia/core/progress.h"
 #include "utopia/core/stop_signal.h"
+#include "utopia/runner/checkpoint.h"
 #include "utopia/runner/run_dir.h"
 
 extern char** environ;
@@ -60,7 +61,7 @@ json cell_record(const Cell& c) {
           {"overrides", c.overrides},
           {"env_steps", c.env_steps},
           {"episodes", c.episodes},
-          {"identity", cell_identity(c.config)}};
+          {"identity", runner::experiment_identity(c.config)}};
 }
 
 json report_record(const ReportOptions& r) {
@@ -71,13 +72,6 @@ json report_record(const ReportOptions& r) {
             {"bootstrap_resamples", r.bootstrap_resamples}};
   j["threshold"] = r.threshold ? json(*r.threshold) : json(nullptr);
   return j;
-}
-
-std::string first_difference(const json& before, const json& now) {
-  std::string pointer = json::diff(before, now).at(0).at("path").get<std::string>();
-  std::string key = pointer.substr(1);
-  std::replace(key.begin(), key.end(), '/', '.');
-  return key;
 }
 
 // An existing suite directory may only gain cells or raise budgets.
@@ -93,12 +87,12 @@ void check_compatible(const json& before, const Suite& suite, const std::string&
           "cells and raised budgets can continue a suite: use another --out.",
           dir, id));
     const Cell& c = *it->second;
-    const json identity = cell_identity(c.config);
+    const json identity = runner::experiment_identity(c.config);
     if (identity != old.at("identity"))
       throw UserError(fmt::format(
           "\"{}\" holds cell {} with a different experiment config ({} changed); only added "
           "cells and raised budgets can continue a suite: use another --out.",
-          dir, id, first_difference(old.at("identity"), identity)));
+          dir, id, runner::first_differing_key(old.at("identity"), identity)));
     auto lowered = [&](const char* key, int64_t value) {
       int64_t was = old.at(key).get<int64_t>();
       return was != 0 && (value == 0 || value < was);  // 0: no episode budget

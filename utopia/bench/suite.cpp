@@ -110,15 +110,6 @@ std::string slug(const std::string& text) {
   return out;
 }
 
-json cell_identity(const json& config) {
-  json identity = config;
-  identity["train"].erase("env_steps");
-  identity["train"].erase("episodes");
-  identity.erase("name");
-  identity.erase("description");
-  return identity;
-}
-
 Suite load_suite(const std::string& path, const std::vector<std::string>& sets,
                  const std::string& preset_name) {
   Suite suite;

@@ -17,7 +17,8 @@ namespace utopia::bench {
 struct ReportOptions {
   std::string metric = "eval/return_mean";  // a metrics column
   bool higher_is_better = true;
-  std::vector<int64_t> budgets;  // env steps (the first evaluation at or past each); empty: the last
+  std::vector<int64_t>
+      budgets;  // env steps (the first evaluation at or past each); empty: the last
   std::optional<double> threshold;  // steps to reach it (>= or <=, by the above)
   std::string threshold_metric;     // "" = `metric`
   int bootstrap_resamples = 2000;
@@ -50,10 +51,6 @@ struct Suite {
 // suite fails before any run starts). Throws ConfigError naming the key and the file.
 Suite load_suite(const std::string& path, const std::vector<std::string>& sets,
                  const std::string& preset);
-
-// The part of a cell's config that must not change under an existing suite directory
-// (all but the budgets, name and description).
-nlohmann::json cell_identity(const nlohmann::json& config);
 
 // A file-system-safe form of a label or value.
 std::string slug(const std::string& text);

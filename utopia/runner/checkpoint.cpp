@@ -19,16 +19,6 @@ namespace {
 
 constexpr int kFormatVersion = 1;
 
-// What must match between a checkpoint and the run loading it.
-json identity_of(json config) {
-  config["train"].erase("env_steps");  // the budgets: `resume` may change them
-  config["train"].erase("episodes");
-  config.erase("name");
-  config.erase("description");
-  config.erase("log");
-  return config;
-}
-
 torch::serialize::InputArchive open_archive(const std::string& path, json& meta) {
   std::string payload = read_checkpoint_file(path);
   torch::serialize::InputArchive archive;
@@ -63,11 +53,10 @@ void load_algorithm_from(torch::serialize::InputArchive& archive, const std::str
 // a checkpoint only into the experiment that wrote it; the message names the first key
 // that differs.
 void check_same_experiment(const std::string& path, const json& meta, const json& config) {
-  const json theirs = identity_of(meta.at("config")), ours = identity_of(config);
+  const json theirs = experiment_identity(meta.at("config")), ours = experiment_identity(config);
   if (theirs == ours) return;
   const std::string pointer = json::diff(theirs, ours).at(0).at("path").get<std::string>();
-  std::string key = pointer.substr(1);
-  std::replace(key.begin(), key.end(), '/', '.');
+  const std::string key = first_differing_key(theirs, ours);
   auto value_at = [&](const json& j) {
     const json::json_pointer at(pointer);
     if (!j.contains(at)) return std::string("absent");
@@ -81,6 +70,21 @@ void check_same_experiment(const std::string& path, const json& meta, const json
 }
 
 }  // namespace
+
+json experiment_identity(json config) {
+  config["train"].erase("env_steps");  // the budgets: `resume` may change them
+  config["train"].erase("episodes");
+  config.erase("name");
+  config.erase("description");
+  config.erase("log");
+  return config;
+}
+
+std::string first_differing_key(const json& a, const json& b) {
+  std::string key = json::diff(a, b).at(0).at("path").get<std::string>().substr(1);
+  std::replace(key.begin(), key.end(), '/', '.');
+  return key;
+}
 
 void save_checkpoint(const std::string& path, const json& config, const TrainerState& state,
                      const algos::Algorithm& algorithm) {

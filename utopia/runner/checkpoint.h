@@ -21,6 +21,13 @@ namespace utopia::runner {
 void save_checkpoint(const std::string& path, const nlohmann::json& config,
                      const TrainerState& state, const algos::Algorithm& algorithm);
 
+// What must match between a checkpoint and the run loading it, and between a suite's cell
+// and its run directory: the resolved config without the budgets (train.env_steps,
+// train.episodes), name, description and log settings.
+nlohmann::json experiment_identity(nlohmann::json config);
+// The first key, as "train.seed", at which two configs differ (they must differ).
+std::string first_differing_key(const nlohmann::json& a, const nlohmann::json& b);
+
 // Throws CheckpointError naming the file when it is damaged or belongs to another config.
 TrainerState load_checkpoint(const std::string& path, const nlohmann::json& config,
                              algos::Algorithm& algorithm);
