@@ -1,3 +1,5 @@
+#include <algorithm>
+#include <cctype>
 #include <string>
 #include <vector>
 
@@ -28,6 +30,31 @@ void check_actions(const Env& env, const int64_t* actions, const uint8_t* avail)
         "agent {} of {} cannot take action {} at step {}: its available actions are {{{}}}.", i,
         spec.name, a, env.episode_step(), legal));
   }
+}
+
+namespace {
+std::string group_of(const std::string& feature) {
+  size_t end = feature.size();
+  while (end > 0 && std::isdigit(static_cast<unsigned char>(feature[end - 1]))) --end;
+  return end == 0 ? feature : feature.substr(0, end);
+}
+}  // namespace
+
+std::vector<ObsFeatureGroup> obs_feature_groups(const EnvSpec& spec) {
+  std::vector<bool> is_noise(static_cast<size_t>(spec.obs_dim), false);
+  for (int f : spec.noise_obs_features) is_noise[static_cast<size_t>(f)] = true;
+  std::vector<ObsFeatureGroup> groups;
+  for (int64_t f = 0; f < spec.obs_dim; ++f) {
+    const auto i = static_cast<size_t>(f);
+    const std::string feature =
+        i < spec.obs_features.size() ? spec.obs_features[i] : "f" + std::to_string(f);
+    const std::string name = is_noise[i] ? group_of(feature) : "task";
+    auto it = std::find_if(groups.begin(), groups.end(),
+                           [&](const ObsFeatureGroup& g) { return g.name == name; });
+    if (it == groups.end()) it = groups.insert(groups.end(), ObsFeatureGroup{name, {}});
+    it->features.push_back(f);
+  }
+  return groups;
 }
 
 }  // namespace utopia::envs

@@ -63,6 +63,15 @@ class Env {
   StepResult begun_step_;
 };
 
+// The observation's feature groups: "task" (the env's own features), then one group per
+// noise-feature name with its trailing digits dropped ("distractor3" -> "distractor"), in
+// order of first appearance. inspect-filter and the learners' split diagnostics use them.
+struct ObsFeatureGroup {
+  std::string name;
+  std::vector<int64_t> features;  // obs indices
+};
+std::vector<ObsFeatureGroup> obs_feature_groups(const EnvSpec& spec);
+
 // Builds one fresh copy of a configured env.
 using EnvMaker = std::function<std::unique_ptr<Env>()>;
 

@@ -122,7 +122,7 @@ TEST_CASE("imagination: shapes, predicted action masks and termination", "[algos
   modules::PolicyNet actor(modules::PolicyNetOptions(5 + 2, 3).hidden(16).recurrent(false));
   auto gen = at::make_generator<at::CPUGeneratorImpl>(4);
   algos::ImaginationStart start{torch::randn({6, 16}), torch::zeros({6, 16}),
-                                torch::zeros({6, 2, 3})};
+                                torch::zeros({6, 2, 3}), torch::zeros({6})};
   // Action 1 predicted unavailable everywhere, the others available.
   set_output_bias(*wm->named_children()["avail"], "rest.out.bias", {50.0f, -50.0f, 50.0f});
   SECTION("continuing") {

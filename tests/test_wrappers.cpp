@@ -106,3 +106,19 @@ TEST_CASE("obs_noise: Gaussian noise of scale sigma on the observation, clean st
   }
   REQUIRE(std::sqrt(sum_sq / n) == Approx(0.5).margin(0.03));
 }
+
+TEST_CASE("feature groups: the task's features, then one group per wrapper's feature name",
+          "[envs][wrappers]") {
+  auto env = test::make(R"({"name": "mmdp", "wrappers": [{"name": "distractors", "k": 2},
+                            {"name": "controlled_distractors", "k": 1}]})");
+  const auto groups = envs::obs_feature_groups(env->spec());
+  REQUIRE(groups.size() == 3);
+  REQUIRE(groups[0].name == "task");
+  REQUIRE(groups[0].features == std::vector<int64_t>{0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10});
+  REQUIRE(groups[1].name == "distractor");
+  REQUIRE(groups[1].features == std::vector<int64_t>{11, 12});
+  REQUIRE(groups[2].name == "controlled_distractor");
+  REQUIRE(groups[2].features == std::vector<int64_t>{13});
+  // Without wrappers every feature is the task's.
+  REQUIRE(envs::obs_feature_groups(test::make(R"({"name": "mmdp"})")->spec()).size() == 1);
+}

@@ -1,7 +1,5 @@
 #include "utopia/runner/inspect_filter.h"
 
-#include <map>
-
 #include <ATen/CPUGeneratorImpl.h>
 #include <torch/torch.h>
 
@@ -10,17 +8,6 @@
 #include "utopia/core/errors.h"
 
 namespace utopia::runner {
-
-namespace {
-
-// "distractor3" -> "distractor"
-std::string group_of(const std::string& feature) {
-  size_t end = feature.size();
-  while (end > 0 && std::isdigit(static_cast<unsigned char>(feature[end - 1]))) --end;
-  return end == 0 ? feature : feature.substr(0, end);
-}
-
-}  // namespace
 
 nlohmann::json inspect_filter(algos::Algorithm& trained, const envs::EnvSpec& spec,
                               const InspectFilterOptions& o) {
@@ -32,19 +19,7 @@ nlohmann::json inspect_filter(algos::Algorithm& trained, const envs::EnvSpec& sp
   if (algorithm.replay_size() == 0)
     throw UserError("inspect-filter: the run's replay buffer is empty; train it first.");
   torch::NoGradGuard no_grad;
-  // Feature groups: the task's features, then one group per noise-feature name.
-  std::vector<std::string> names;
-  std::map<std::string, std::vector<int64_t>> groups;
-  std::vector<bool> is_noise(static_cast<size_t>(spec.obs_dim), false);
-  for (int f : spec.noise_obs_features) is_noise[static_cast<size_t>(f)] = true;
-  for (int64_t f = 0; f < spec.obs_dim; ++f) {
-    const std::string feature = static_cast<size_t>(f) < spec.obs_features.size()
-                                    ? spec.obs_features[static_cast<size_t>(f)]
-                                    : "f" + std::to_string(f);
-    const std::string g = is_noise[static_cast<size_t>(f)] ? group_of(feature) : "task";
-    if (!groups.count(g)) names.push_back(g);
-    groups[g].push_back(f);
-  }
+  const std::vector<envs::ObsFeatureGroup> groups = envs::obs_feature_groups(spec);
   auto [x0, context] = algorithm.replay_rows(o.episodes);
   const auto& mo = algorithm.options();
   std::vector<int64_t> froms = o.purify_from;
@@ -57,7 +32,8 @@ nlohmann::json inspect_filter(algos::Algorithm& trained, const envs::EnvSpec& sp
 
   nlohmann::json report;
   report["purifier"] = algos::to_string(mo.purifier);
-  for (const auto& g : names) report["groups"].push_back({{"name", g}, {"features", groups[g]}});
+  for (const auto& g : groups)
+    report["groups"].push_back({{"name", g.name}, {"features", g.features}});
   for (int64_t from : froms)
     for (double scale : scales) {
       if (from < 1 || from > mo.diffusion.steps)
@@ -67,8 +43,8 @@ nlohmann::json inspect_filter(algos::Algorithm& trained, const envs::EnvSpec& sp
           {"purify_from", from}, {"scale", scale}, {"step", exact ? "exact" : "first_order"}};
       auto g0 = gen.clone();
       auto base = algorithm.purifier().purify(x0, context, g0, from, scale, exact);
-      for (const auto& g : names) {
-        auto index = torch::tensor(groups[g], torch::kInt64);
+      for (const auto& g : groups) {
+        auto index = torch::tensor(g.features, torch::kInt64);
         auto resampled = x0.clone();
         resampled.index_copy_(2, index, x0.index_select(0, permutation).index_select(2, index));
         auto g1 = gen.clone();
@@ -77,7 +53,7 @@ nlohmann::json inspect_filter(algos::Algorithm& trained, const envs::EnvSpec& sp
             (resampled - x0).index_select(2, index).abs().mean().item<double>();
         const double output_change =
             (out - base).index_select(2, index).abs().mean().item<double>();
-        entry["sensitivity"][g] = input_change > 0 ? output_change / input_change : 0.0;
+        entry["sensitivity"][g.name] = input_change > 0 ? output_change / input_change : 0.0;
       }
       report["sweep"].push_back(entry);
     }

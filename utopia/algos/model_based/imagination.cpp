@@ -7,6 +7,16 @@
 
 namespace utopia::algos {
 
+torch::Tensor truncated_returns(const torch::Tensor& reward, double gamma, int64_t horizon) {
+  const int64_t b = reward.size(0), l = reward.size(1);
+  auto padded = torch::cat({reward, torch::zeros({b, horizon + 1}, reward.options())}, 1);
+  auto out = torch::zeros({b, l + 1}, reward.options());
+  double discount = 1.0;
+  for (int64_t k = 0; k < horizon; ++k, discount *= gamma)
+    out += discount * padded.slice(1, k, k + l + 1);
+  return out;
+}
+
 ImaginedBatch imagine(WorldModel& wm, modules::PolicyNet& actor, const ImaginationStart& start,
                       const ImaginationOptions& o, at::Generator& gen) {
   torch::NoGradGuard no_grad;

@@ -20,6 +20,9 @@ struct ImaginationStart {
   torch::Tensor deter;        // [S, deter]
   torch::Tensor stoch;        // [S, stoch]
   torch::Tensor prev_action;  // [S, N, A] one-hot (zeros at an episode's first step)
+  // The real episode's discounted reward over the `horizon` steps from each start (the
+  // diagnostic the imagined return is set against; zero past the episode's end).
+  torch::Tensor real_return;  // [S]
 };
 
 struct ImaginedBatch {
@@ -37,6 +40,11 @@ struct ImaginationOptions {
   int64_t horizon = 15;
   double avail_threshold = 0.5;
 };
+
+// Discounted sums over a window: reward [B, L] -> [B, L+1] with out[:, t] =
+// sum_{k < horizon} gamma^k reward[:, t + k] (zero past L). Mask the reward first
+// (filled steps, imagined steps still alive).
+torch::Tensor truncated_returns(const torch::Tensor& reward, double gamma, int64_t horizon);
 
 ImaginedBatch imagine(WorldModel& world_model, modules::PolicyNet& actor,
                       const ImaginationStart& start, const ImaginationOptions& options,

@@ -22,6 +22,7 @@ namespace utopia::algos {
 namespace {
 
 constexpr uint64_t kGreedySeed = 0x5eed;
+constexpr uint64_t kDiagnosticsSeed = 0xd1a6;
 
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point start) {
@@ -53,6 +54,8 @@ ModelBased::ModelBased(const envs::EnvSpec& spec, ModelBasedOptions options, uin
       rng_(seed),
       generator_(at::make_generator<at::CPUGeneratorImpl>(seed ^ 0x9e3779b97f4a7c15ULL)),
       greedy_generator_(at::make_generator<at::CPUGeneratorImpl>(kGreedySeed)),
+      diagnostics_generator_(at::make_generator<at::CPUGeneratorImpl>(kDiagnosticsSeed)),
+      feature_groups_(envs::obs_feature_groups(spec)),
       replay_(data::EpisodeShape::of(spec), options_.replay_episodes,
               options_.diffusion.condition_on_global ? options_.world_model.deter : 0,
               options_.return_gamma) {
@@ -176,13 +179,13 @@ std::pair<torch::Tensor, torch::Tensor> ModelBased::replay_rows(int64_t max_epis
   return {s.x0.flatten(0, 1).index_select(0, rows), s.context.flatten(0, 1).index_select(0, rows)};
 }
 
-torch::Tensor ModelBased::purify_valid(const Sample& s) {
+torch::Tensor ModelBased::purify_valid(const Sample& s, at::Generator& generator) {
   const int64_t b = s.x0.size(0), l = s.x0.size(1);
   auto rows = s.valid.flatten().nonzero().squeeze(1);
   auto x0 = s.x0.flatten(0, 1).index_select(0, rows);
   auto ctx = s.context.flatten(0, 1).index_select(0, rows);
   auto out = torch::zeros_like(s.x0.flatten(0, 1));
-  out.index_copy_(0, rows, purifier_->purify(x0, ctx, generator_));
+  out.index_copy_(0, rows, purifier_->purify(x0, ctx, generator));
   return out.view({b, l, n_agents_, obs_dim_});
 }
 
@@ -220,8 +223,8 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
   return g;
 }
 
-void ModelBased::update_horizon(const std::vector<int64_t>& new_slots) {
-  if (new_slots.empty()) return;
+MetricRow ModelBased::evaluate_new_episodes(const std::vector<int64_t>& new_slots) {
+  torch::NoGradGuard no_grad;
   std::vector<int64_t> slots(
       new_slots.end() - std::min<ptrdiff_t>(static_cast<ptrdiff_t>(new_slots.size()),
                                             options_.world_model.batch_size),
@@ -229,10 +232,38 @@ void ModelBased::update_horizon(const std::vector<int64_t>& new_slots) {
   std::sort(slots.begin(), slots.end());
   slots.erase(std::unique(slots.begin(), slots.end()), slots.end());
   Sample s = sample_batch(slots);
-  const double error =
-      world_model_->one_step_error(world_model_batch(s, purify_valid(s)), generator_);
-  const double k = options_.world_model.eval_error_ema;
-  error_ema_ = error_ema_ < 0 ? error : k * error_ema_ + (1 - k) * error;
+  diagnostics_generator_.set_current_seed(kDiagnosticsSeed ^ static_cast<uint64_t>(model_updates_));
+  MetricRow m;
+  torch::Tensor s_hat;
+  if (options_.horizon.mode == HorizonMode::dynamic) {
+    // The horizon's own measurement draws from the training generator, as it always has.
+    s_hat = purify_valid(s, generator_);
+    const WorldModelBatch batch = world_model_batch(s, s_hat);
+    const double error = world_model_->one_step_error(batch, generator_);
+    const double k = options_.world_model.eval_error_ema;
+    error_ema_ = error_ema_ < 0 ? error : k * error_ema_ + (1 - k) * error;
+    m["world_model/heldout_error"] = error_ema_;
+  } else {
+    s_hat = purify_valid(s, diagnostics_generator_);
+  }
+  WorldModelPass pass = world_model_->pass(world_model_batch(s, s_hat), diagnostics_generator_);
+  for (const char* head : {"decoder_loss", "reward_loss", "cont_loss", "avail_loss", "kl"})
+    m[std::string("heldout/") + head] = pass.metrics.at(std::string("world_model/") + head);
+  return m;
+}
+
+MetricRow ModelBased::split_metrics() const {
+  MetricRow m;
+  const torch::Tensor split = purifier_->split_weights();  // [N, O, 3]
+  if (!split.defined()) return m;
+  for (const auto& group : feature_groups_) {
+    auto mean = split.index_select(1, torch::tensor(group.features, torch::kInt64))
+                    .mean(std::vector<int64_t>{0, 1});
+    m["split/" + group.name + "/w_x"] = mean[0].item<double>();
+    m["split/" + group.name + "/w_y"] = mean[1].item<double>();
+    m["split/" + group.name + "/w_z"] = mean[2].item<double>();
+  }
+  return m;
 }
 
 MetricRow ModelBased::model_update(ImaginationStart& starts) {
@@ -248,7 +279,7 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
   }
   m["time/diffusion_guidance_ms"] = ms_since(t0);
   t0 = Clock::now();
-  auto s_hat = purify_valid(s);
+  auto s_hat = purify_valid(s, generator_);
   m["time/purify_ms"] = ms_since(t0);
   t0 = Clock::now();
   WorldModelPass pass = world_model_->pass(world_model_batch(s, s_hat), generator_);
@@ -272,6 +303,10 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
     starts.stoch = pass.sequence.stoch.flatten(0, 1).index_select(0, pick);
     starts.prev_action =
         pass.prev_action.flatten(0, 1).index_select(0, pick).view({-1, n_agents_, n_actions_});
+    starts.real_return =
+        truncated_returns(s.data.reward * s.data.filled, options_.behaviour.ppo.gamma, horizon())
+            .flatten()
+            .index_select(0, pick);
   }
   ++model_updates_;
   return m;
@@ -299,6 +334,12 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
     m["imagination/length"] = ib.alive.sum(1).mean().item<double>();
     m["imagination/reward"] =
         ((ib.reward * ib.alive).sum() / ib.alive.sum().clamp_min(1)).item<double>();
+    m["diagnostics/imagined_return"] =
+        truncated_returns(ib.reward * ib.alive, b.ppo.gamma, horizon_now)
+            .select(1, 0)
+            .mean()
+            .item<double>();
+    m["diagnostics/real_return"] = starts.real_return.mean().item<double>();
     returns = value_norm_->normalize(returns);
     old_values = raw.slice(1, 0, horizon_now);
     advantages = masked_normalize(advantages, ib.alive);
@@ -333,9 +374,22 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
   update_options.loss = ppo_loss_options(b.ppo);
   if (!ppo) update_options.loss.clip = update_options.loss.value_clip = 1e9;
   update_options.step = ppo_step_options(b.ppo);
+  auto policy_log_probs = [&] {
+    torch::NoGradGuard no_grad;
+    return masked_log_softmax(std::get<0>(actor_->forward(ib.actor_inputs, torch::Tensor())),
+                              ib.unavailable);
+  };
+  const torch::Tensor before = policy_log_probs();
   for (const auto& [k, v] : ppo_update(data, actor_, *actor_optimizer_, critic_, *critic_optimizer_,
                                        update_options, mini_batches))
     m[k] = v;
+  {
+    // KL(before || after) of the whole phase over the imagined agent-steps it trained on.
+    torch::NoGradGuard no_grad;
+    auto kl = (before.exp() * (before - policy_log_probs())).sum(-1);
+    m["behaviour/phase_kl"] =
+        ((kl * policy_mask).sum() / policy_mask.sum().clamp_min(1)).item<double>();
+  }
   m["time/behaviour_ms"] = ms_since(t0);
   ++behaviour_updates_;
   return m;
@@ -356,13 +410,10 @@ std::vector<MetricRow> ModelBased::train(int64_t env_steps, int64_t /*episodes*/
   model_credit_ -= static_cast<double>(n_model);
   const auto n_behaviour = static_cast<int64_t>(std::floor(behaviour_credit_));
   behaviour_credit_ -= static_cast<double>(n_behaviour);
-  if (options_.horizon.mode == HorizonMode::dynamic) {
+  if (!new_slots_.empty()) {
     auto t0 = Clock::now();
-    update_horizon(new_slots_);
-    MetricRow h;
-    h["time/horizon_eval_ms"] = ms_since(t0);
-    h["world_model/heldout_error"] = error_ema_;
-    rows.push_back(h);
+    rows.push_back(evaluate_new_episodes(new_slots_));
+    rows.back()["time/heldout_ms"] = ms_since(t0);
   }
   new_slots_.clear();
   for (int64_t i = 0; i < n_model; ++i) {
@@ -371,6 +422,7 @@ std::vector<MetricRow> ModelBased::train(int64_t env_steps, int64_t /*episodes*/
     const int64_t phases = n_behaviour * (i + 1) / n_model - n_behaviour * i / n_model;
     for (int64_t k = 0; k < phases; ++k) rows.push_back(behaviour_update(starts));
   }
+  for (const auto& [k, v] : split_metrics()) rows.back()[k] = v;
   if (act_calls_ > 0) {
     rows.front()["time/act_ms"] = 1000.0 * act_seconds_ / static_cast<double>(act_calls_);
     act_seconds_ = 0;
@@ -388,10 +440,18 @@ std::vector<std::string> ModelBased::metric_names() const {
                                     "world_model/kl",
                                     "world_model/grad_norm",
                                     "world_model/heldout_error",
+                                    "heldout/decoder_loss",
+                                    "heldout/reward_loss",
+                                    "heldout/cont_loss",
+                                    "heldout/avail_loss",
+                                    "heldout/kl",
                                     "imagination/horizon",
                                     "imagination/length",
                                     "imagination/return",
                                     "imagination/reward",
+                                    "diagnostics/imagined_return",
+                                    "diagnostics/real_return",
+                                    "behaviour/phase_kl",
                                     "losses/policy_loss",
                                     "losses/value_loss",
                                     "losses/entropy",
@@ -405,8 +465,11 @@ std::vector<std::string> ModelBased::metric_names() const {
                                     "time/world_model_ms",
                                     "time/imagination_ms",
                                     "time/behaviour_ms",
-                                    "time/horizon_eval_ms"};
+                                    "time/heldout_ms"};
   for (const auto& name : purifier_->metric_names()) names.push_back(name);
+  if (purifier_->split_weights().defined())
+    for (const auto& group : feature_groups_)
+      for (const char* w : {"w_x", "w_y", "w_z"}) names.push_back("split/" + group.name + "/" + w);
   return names;
 }
 

@@ -18,6 +18,7 @@
 
 #include <memory>
 #include <random>
+#include <vector>
 
 #include <ATen/core/Generator.h>
 #include <torch/optim/adam.h>
@@ -64,14 +65,18 @@ class ModelBased final : public Algorithm {
     torch::Tensor x0, context, valid;  // normalised obs [B, T+1, N, O], [B, T+1, N, C], [B, T+1]
   };
   Sample sample_batch(const std::vector<int64_t>& slots);
-  torch::Tensor purify_valid(const Sample& s);  // [B, T+1, N, O]
+  torch::Tensor purify_valid(const Sample& s, at::Generator& generator);  // [B, T+1, N, O]
   WorldModelBatch world_model_batch(const Sample& s, const torch::Tensor& s_hat) const;
   modules::GuidanceBatch guidance_batch(const Sample& s);
   // A random subset of `rows` (indices of steps) of at most diffusion.batch_rows / N.
   torch::Tensor at_most_batch_rows(const torch::Tensor& rows);
   MetricRow model_update(ImaginationStart& starts);
   MetricRow behaviour_update(const ImaginationStart& starts);
-  void update_horizon(const std::vector<int64_t>& new_slots);
+  // The newest episodes (not yet trained on) as a held-out set: the world model's loss per
+  // head on them and, with the dynamic horizon, the one-step error that sets it.
+  MetricRow evaluate_new_episodes(const std::vector<int64_t>& new_slots);
+  // Mean split weights (w_x, w_y, w_z) per observation feature group (guided purifier).
+  MetricRow split_metrics() const;
   // The counters and running sums a checkpoint holds, by checkpoint key (non-const
   // pointers: save() only reads through them).
   std::vector<std::pair<std::string, int64_t*>> counters() const;
@@ -93,6 +98,10 @@ class ModelBased final : public Algorithm {
   // begin_episodes(): evaluation is a function of the parameters alone and leaves the
   // training generator untouched.
   at::Generator greedy_generator_;
+  // Diagnostics draw from their own generator, reseeded from the update count at each
+  // use: they leave the training numbers as they were and need no checkpoint state.
+  at::Generator diagnostics_generator_;
+  std::vector<envs::ObsFeatureGroup> feature_groups_;
   ModelReplay replay_;  // episodes with their acted-on model states and returns
   std::vector<int64_t> new_slots_;
   double model_credit_ = 0, behaviour_credit_ = 0;

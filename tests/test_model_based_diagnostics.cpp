@@ -1,0 +1,165 @@
+// The model-based learners' diagnostics: truncated returns on hand values, and on a
+// deterministic toy whose world model is trained until exact, the imagined return equals
+// the real return of the same starts' episodes; held-out losses per head, the phase KL
+// and the split weights per feature group are logged.
+#include <algorithm>
+#include <cmath>
+#include <memory>
+
+#include <torch/torch.h>
+#include <catch2/catch.hpp>
+
+#include "envs/env.h"
+#include "utopia/algos/model_based/imagination.h"
+#include "utopia/algos/model_based/model_based.h"
+#include "utopia/runner/episode_runner.h"
+
+using namespace utopia;
+
+namespace {
+
+// Two agents, two actions that change nothing; the observation is the step as a
+// one-hot; the reward at step t is t + 1; the episode terminates after 4 steps.
+class CountdownEnv final : public envs::Env {
+ public:
+  CountdownEnv() {
+    spec_.name = "countdown";
+    spec_.n_agents = 2;
+    spec_.obs_dim = kSteps + 1;
+    spec_.state_dim = kSteps + 1;
+    spec_.n_actions = 2;
+    spec_.episode_limit = kSteps;
+  }
+  const envs::EnvSpec& spec() const override { return spec_; }
+  void reset(uint64_t /*seed*/) override { t_ = 0; }
+  envs::StepResult step(const int64_t* /*actions*/) override {
+    envs::StepResult r;
+    r.reward = static_cast<float>(t_ + 1);
+    ++t_;
+    r.terminated = t_ == kSteps;
+    return r;
+  }
+  void write_obs(float* out) const override {
+    std::fill(out, out + 2 * spec_.obs_dim, 0.0f);
+    out[t_] = out[spec_.obs_dim + t_] = 1.0f;
+  }
+  void write_state(float* out) const override {
+    std::fill(out, out + spec_.state_dim, 0.0f);
+    out[t_] = 1.0f;
+  }
+  void write_avail_actions(uint8_t* out) const override { std::fill(out, out + 4, uint8_t{1}); }
+  int episode_step() const override { return t_; }
+
+  static constexpr int kSteps = 4;
+
+ private:
+  envs::EnvSpec spec_;
+  int t_ = 0;
+};
+
+}  // namespace
+
+TEST_CASE("truncated returns on hand values", "[algos][diagnostics]") {
+  auto reward = torch::tensor({1.0f, 2.0f, 3.0f}).view({1, 3});
+  // gamma 0.5, horizon 2: 1 + 0.5 * 2, 2 + 0.5 * 3, 3, and 0 after the last step.
+  auto out = algos::truncated_returns(reward, 0.5, 2);
+  REQUIRE(out.sizes() == torch::IntArrayRef({1, 4}));
+  REQUIRE(out[0][0].item<float>() == 2.0f);
+  REQUIRE(out[0][1].item<float>() == 3.5f);
+  REQUIRE(out[0][2].item<float>() == 3.0f);
+  REQUIRE(out[0][3].item<float>() == 0.0f);
+  // A horizon past the end sums everything: 1 + 0.5 * 2 + 0.25 * 3 = 2.75.
+  REQUIRE(algos::truncated_returns(reward, 0.5, 10)[0][0].item<float>() == 2.75f);
+}
+
+TEST_CASE("diagnostics: an exact world model imagines the real return of its starts",
+          "[algos][diagnostics]") {
+  torch::manual_seed(3);
+  algos::ModelBasedOptions o;
+  o.purifier = algos::PurifierKind::shared_encoder;
+  o.world_model.deter = 32;
+  o.world_model.hidden = 32;
+  o.world_model.groups = 4;
+  o.world_model.classes = 4;
+  o.world_model.embed = 32;
+  o.world_model.lr = 3e-3;
+  o.horizon.mode = algos::HorizonMode::fixed;
+  o.horizon.fixed = 6;  // past the episode: the model's termination is tested too
+  o.behaviour.starts = 64;
+  o.behaviour.hidden = 16;
+  o.prefill_steps = 0;
+  o.model_updates_per_step = 4;
+  o.behaviour_updates_per_step = 0.25;
+  envs::EnvMaker maker = [] { return std::make_unique<CountdownEnv>(); };
+  runner::EpisodeRunner runner(maker, 2, 1);
+  algos::ModelBased learner(runner.spec(), o, 1);
+
+  std::vector<MetricRow> last;
+  int64_t env_steps = 0;
+  for (int64_t episodes = 2; episodes <= 120; episodes += 2) {
+    data::EpisodeBatch batch;
+    env_steps += runner.run(learner, env_steps, true, &batch).env_steps;
+    learner.observe(batch);
+    last = learner.train(env_steps, episodes);
+  }
+  double imagined = -1, real = -1;
+  bool heldout = false;
+  for (const auto& row : last) {
+    if (row.count("diagnostics/imagined_return")) {
+      imagined = row.at("diagnostics/imagined_return");
+      real = row.at("diagnostics/real_return");
+    }
+    if (row.count("heldout/reward_loss")) {
+      heldout = true;
+      REQUIRE(row.count("heldout/decoder_loss"));
+      REQUIRE(row.count("heldout/cont_loss"));
+      REQUIRE(row.count("heldout/avail_loss"));
+    }
+    if (row.count("behaviour/phase_kl")) REQUIRE(row.at("behaviour/phase_kl") >= 0.0);
+  }
+  REQUIRE(heldout);
+  // Starts are non-terminal steps t = 0..3 of the real episodes: their real returns range
+  // from 4 (t = 3) to 1 + 2 g + 3 g^2 + 4 g^3 = 9.80 (t = 0), g = 0.99.
+  REQUIRE(real > 4.0);
+  REQUIRE(real < 9.81);
+  INFO("imagined " << imagined << ", real " << real);
+  REQUIRE(std::abs(imagined - real) < 0.01 * real);
+  // Dreamer-MA has no split, so no split columns.
+  for (const auto& name : learner.metric_names()) REQUIRE(name.rfind("split/", 0) != 0);
+}
+
+TEST_CASE("diagnostics: UTOPIA logs its split weights per feature group", "[algos][diagnostics]") {
+  torch::manual_seed(4);
+  algos::ModelBasedOptions o;
+  o.world_model.deter = 16;
+  o.world_model.hidden = 16;
+  o.world_model.groups = 4;
+  o.world_model.classes = 4;
+  o.world_model.embed = 16;
+  o.diffusion.widths = {16};
+  o.guidance.hidden = 16;
+  o.behaviour.starts = 16;
+  o.behaviour.hidden = 16;
+  o.prefill_steps = 0;
+  o.model_updates_per_step = 0.25;
+  o.behaviour_updates_per_step = 0.25;
+  envs::EnvMaker maker = [] { return std::make_unique<CountdownEnv>(); };
+  runner::EpisodeRunner runner(maker, 1, 1);
+  algos::ModelBased learner(runner.spec(), o, 1);
+  const auto names = learner.metric_names();
+  for (const char* name : {"split/task/w_x", "split/task/w_y", "split/task/w_z"})
+    REQUIRE(std::count(names.begin(), names.end(), name) == 1);
+  data::EpisodeBatch batch;
+  const int64_t steps = runner.run(learner, 0, true, &batch).env_steps;
+  learner.observe(batch);
+  const auto rows = learner.train(steps, 1);
+  REQUIRE(rows.size() >= 2);
+  const MetricRow& row = rows.back();
+  // The split is a softmax over (x, y, z) per feature: its group means sum to 1, and it
+  // starts out favouring x, the task-relevant part.
+  const double x = row.at("split/task/w_x"), y = row.at("split/task/w_y"),
+               z = row.at("split/task/w_z");
+  REQUIRE(x + y + z == Approx(1.0));
+  REQUIRE(x > y);
+  REQUIRE(x > z);
+}
