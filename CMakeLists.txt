@@ -111,6 +111,7 @@ add_library(utopia_lib STATIC
   utopia/algos/action_sampling.cpp
   utopia/algos/model_based/model_based_options.cpp
   utopia/algos/model_based/purifier.cpp
+  utopia/algos/model_based/sequence_chunks.cpp
   utopia/algos/model_based/model_replay.cpp
   utopia/algos/model_based/world_model.cpp
   utopia/algos/model_based/imagination.cpp

@@ -12,6 +12,7 @@
 #include "envs/env.h"
 #include "utopia/algos/model_based/imagination.h"
 #include "utopia/algos/model_based/model_based.h"
+#include "utopia/algos/model_based/sequence_chunks.h"
 #include "utopia/runner/episode_runner.h"
 
 using namespace utopia;
@@ -162,4 +163,26 @@ TEST_CASE("diagnostics: UTOPIA logs its split weights per feature group", "[algo
   REQUIRE(x + y + z == Approx(1.0));
   REQUIRE(x > y);
   REQUIRE(x > z);
+}
+
+TEST_CASE("sequence chunks: offsets cover every step, cuts keep each row's window",
+          "[algos][world_model]") {
+  std::mt19937_64 rng(5);
+  REQUIRE(algos::chunk_offset(4, 20, rng) == 0);  // fits: the whole episode
+  REQUIRE(algos::chunk_offset(20, 20, rng) == 0);
+  // 10 steps, chunks of 4: offsets 0..6, the last (the chunk ending at the episode's end)
+  // with probability 4/10, the others 1/10 each.
+  std::vector<int> count(7, 0);
+  const int draws = 20000;
+  for (int i = 0; i < draws; ++i) ++count[static_cast<size_t>(algos::chunk_offset(10, 4, rng))];
+  for (int k = 0; k < 6; ++k)
+    REQUIRE(count[static_cast<size_t>(k)] == Approx(0.1 * draws).epsilon(0.06));
+  REQUIRE(count[6] == Approx(0.4 * draws).epsilon(0.03));
+
+  auto x = torch::arange(10, torch::kFloat32).view({2, 5, 1});
+  auto cut = algos::cut_sequences(x, torch::tensor({0, 2}, torch::kInt64), 3);
+  REQUIRE(cut.sizes() == torch::IntArrayRef({2, 3, 1}));
+  REQUIRE(torch::equal(cut.view({2, 3}),
+                       torch::tensor({0.0f, 1.0f, 2.0f, 7.0f, 8.0f, 9.0f}).view({2, 3})));
+  REQUIRE_FALSE(algos::cut_sequences(torch::Tensor(), torch::tensor({0}), 3).defined());
 }

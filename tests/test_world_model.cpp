@@ -153,22 +153,28 @@ TEST_CASE("imagination: shapes, predicted action masks and termination", "[algos
 
 TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted run",
           "[runner][resume][utopia]") {
-  for (const char* purifier : {"guided_diffusion", "guided_diffusion+h", "shared_encoder",
-                               "vae_shared", "identity", "diffusion"}) {
+  for (const char* purifier :
+       {"guided_diffusion", "guided_diffusion+h", "guided_diffusion+h+chunks", "shared_encoder",
+        "vae_shared", "identity", "diffusion"}) {
     INFO("purifier " << purifier);
-    const bool with_h = std::string(purifier) == "guided_diffusion+h";
+    const bool with_h = std::string(purifier).rfind("guided_diffusion+h", 0) == 0;
+    const bool chunks = std::string(purifier) == "guided_diffusion+h+chunks";
     auto config = test::small_qmix_config(400, 2);
-    config["algo"] = {
-        {"name", "utopia"},
-        {"purifier", with_h ? "guided_diffusion" : purifier},
-        {"prefill_steps", 60},
-        {"model_updates_per_step", 0.05},
-        {"behaviour_updates_per_step", 0.05},
-        {"world_model",
-         {{"deter", 16}, {"hidden", 16}, {"groups", 4}, {"classes", 4}, {"embed", 16}}},
-        {"diffusion", {{"width", 16}, {"condition_on_global", with_h}}},
-        {"guidance", {{"hidden", 16}}},
-        {"behaviour", {{"starts", 32}, {"hidden", 16}}}};
+    config["algo"] = {{"name", "utopia"},
+                      {"purifier", with_h ? "guided_diffusion" : purifier},
+                      {"prefill_steps", 60},
+                      {"model_updates_per_step", 0.05},
+                      {"behaviour_updates_per_step", 0.05},
+                      {"world_model",
+                       {{"deter", 16},
+                        {"hidden", 16},
+                        {"groups", 4},
+                        {"classes", 4},
+                        {"embed", 16},
+                        {"sequence_length", chunks ? 3 : 0}}},
+                      {"diffusion", {{"width", 16}, {"condition_on_global", with_h}}},
+                      {"guidance", {{"hidden", 16}}},
+                      {"behaviour", {{"starts", 32}, {"hidden", 16}}}};
     auto x = runner::parse_experiment(config, "utopia_resume");
     auto c = test::compare_resume(x, "utopia_resume", 200);
     REQUIRE(c.full_finished);

@@ -12,6 +12,7 @@
 
 #include "modules/agent_id.h"
 #include "utopia/algos/action_sampling.h"
+#include "utopia/algos/model_based/sequence_chunks.h"
 #include "utopia/algos/ppo/gae.h"
 #include "utopia/algos/ppo/masks.h"
 #include "utopia/algos/ppo/ppo_update.h"
@@ -170,7 +171,27 @@ ModelBased::Sample ModelBased::sample_batch(const std::vector<int64_t>& slots) {
   auto h = replay_.context(slots, steps);
   s.context = purifier_->context(prev_own.flatten(0, 1), h.flatten(0, 1))
                   .view({b, steps + 1, n_agents_, -1});
+  s.returns = replay_.returns(slots, steps);
+  s.from_start = torch::ones({b});
   return s;
+}
+
+void ModelBased::cut_to_chunks(Sample& s) {
+  const int64_t length = options_.world_model.sequence_length;
+  const int64_t b = s.x0.size(0), steps = s.data.actions.size(1);
+  if (length <= 0 || steps <= length) return;  // every episode fits whole
+  const auto episode_steps = s.data.filled.sum(1).to(torch::kInt64).contiguous();
+  std::vector<int64_t> offsets(static_cast<size_t>(b));
+  for (int64_t i = 0; i < b; ++i)
+    offsets[static_cast<size_t>(i)] =
+        chunk_offset(episode_steps.data_ptr<int64_t>()[i], length, rng_);
+  const auto offset = torch::tensor(offsets, torch::kInt64);
+  for (auto* x :
+       {&s.x0, &s.context, &s.valid, &s.real_return, &s.data.obs, &s.data.state, &s.data.avail})
+    *x = cut_sequences(*x, offset, length + 1);
+  for (auto* x : {&s.data.actions, &s.data.reward, &s.data.terminated, &s.data.filled, &s.returns})
+    *x = cut_sequences(*x, offset, length);
+  s.from_start = (offset == 0).to(torch::kFloat32);
 }
 
 std::pair<torch::Tensor, torch::Tensor> ModelBased::replay_rows(int64_t max_episodes) {
@@ -215,7 +236,7 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
   g.next_obs = s.x0.slice(1, 1, steps + 1).flatten(0, 1);
   g.joint_action = one_hot_actions(s.data.actions, n_actions_).flatten(2).flatten(0, 1);
   g.reward = (s.data.reward / replay_.reward_scale()).flatten();
-  g.value_target = (replay_.returns(s.slots, steps) / replay_.return_scale()).flatten();
+  g.value_target = (s.returns / replay_.return_scale()).flatten();
   g.mask = s.data.filled.flatten();
   auto rows = at_most_batch_rows(g.mask.nonzero().squeeze(1));
   for (auto* t : {&g.obs, &g.next_obs, &g.joint_action, &g.reward, &g.value_target, &g.mask})
@@ -269,6 +290,9 @@ MetricRow ModelBased::split_metrics() const {
 MetricRow ModelBased::model_update(ImaginationStart& starts) {
   MetricRow m;
   Sample s = sample_batch(replay_.sample_slots(options_.world_model.batch_size, rng_));
+  s.real_return =
+      truncated_returns(s.data.reward * s.data.filled, options_.behaviour.ppo.gamma, horizon());
+  cut_to_chunks(s);
   auto t0 = Clock::now();
   {
     auto rows = at_most_batch_rows(s.valid.flatten().nonzero().squeeze(1));
@@ -293,7 +317,8 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
   m["time/world_model_ms"] = ms_since(t0);
   {
     torch::NoGradGuard no_grad;
-    replay_.refresh_context(s.slots, pass.sequence.deter, pass.valid);  // where it saw o_t
+    // Where it saw o_t, from an episode's start (a later chunk's states start from zero).
+    replay_.refresh_context(s.slots, pass.sequence.deter, pass.valid * s.from_start.unsqueeze(1));
     // Imagination starts: non-terminal posterior states, drawn with replacement.
     auto candidates = (pass.valid * pass.cont_target).flatten().nonzero().squeeze(1);
     auto pick = candidates.index_select(

@@ -63,8 +63,15 @@ class ModelBased final : public Algorithm {
     std::vector<int64_t> slots;
     data::EpisodeTensors data;
     torch::Tensor x0, context, valid;  // normalised obs [B, T+1, N, O], [B, T+1, N, C], [B, T+1]
+    torch::Tensor returns;             // [B, T] discounted returns (the guidance value target)
+    torch::Tensor from_start;          // [B] 1 where the sequence starts at the episode's start
+    // [B, T+1] the real discounted reward over the horizon from each step (diagnostics),
+    // computed on whole episodes before any cut.
+    torch::Tensor real_return;
   };
   Sample sample_batch(const std::vector<int64_t>& slots);
+  // Cuts each sequence to world_model.sequence_length steps (see WorldModelConfig).
+  void cut_to_chunks(Sample& s);
   torch::Tensor purify_valid(const Sample& s, at::Generator& generator);  // [B, T+1, N, O]
   WorldModelBatch world_model_batch(const Sample& s, const torch::Tensor& s_hat) const;
   modules::GuidanceBatch guidance_batch(const Sample& s);

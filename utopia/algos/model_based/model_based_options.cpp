@@ -92,6 +92,7 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   m.lr = w.real("lr", m.lr, 1e-8, 1.0);
   m.grad_clip = w.real("grad_clip", m.grad_clip, 0.0);
   m.batch_size = w.integer("batch_size", m.batch_size, 1, 4096);
+  m.sequence_length = w.integer("sequence_length", m.sequence_length, 0, 100000);
   m.eval_error_ema = w.real("eval_error_ema", m.eval_error_ema, 0.0, 1.0);
 
   auto h = c.section("horizon");

@@ -81,7 +81,13 @@ struct WorldModelConfig {
   RewardHead reward_head = RewardHead::two_hot;
   double lr = 3e-4;
   double grad_clip = 1000.0;
-  int64_t batch_size = 16;  // episodes per world-model step (whole episodes, cut to the longest)
+  int64_t batch_size = 16;  // sequences per world-model step
+  // Steps per sequence: 0 trains on whole episodes (cut to the longest of the batch);
+  // L > 0 on chunks of L steps of the sampled episodes (MAMBA: 40 x 20), each started
+  // from the zero state as an episode is. A chunk's start is uniform over the episode's
+  // steps and clipped to keep L steps inside it, so every step, the last included, is
+  // covered about equally often.
+  int64_t sequence_length = 0;
   double eval_error_ema = 0.9;  // smoothing of the held-out one-step error (dynamic horizon)
 };
 
