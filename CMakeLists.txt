@@ -143,6 +143,11 @@ target_link_libraries(utopia PRIVATE utopia_lib CLI11::CLI11)
 target_compile_definitions(utopia PRIVATE UTOPIA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 utopia_warnings(utopia)
 
+# The GEMM rate at the learners' shapes (a benchmark that prints figures; docs/performance.md).
+add_executable(utopia_gemm_rate tools/gemm_rate.cpp)
+target_link_libraries(utopia_gemm_rate PRIVATE utopia_lib)
+utopia_warnings(utopia_gemm_rate)
+
 if(UTOPIA_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
