@@ -222,6 +222,25 @@ TEST_CASE("a damaged, missing or foreign checkpoint is refused and nothing resta
   REQUIRE_THAT(text, Catch::Contains("has no checkpoint yet: starting it from the beginning"));
 }
 
+TEST_CASE("a checkpoint of an earlier build, which lacks keys added since, still matches",
+          "[runner][checkpoint]") {
+  const nlohmann::json older = {{"algo", {{"name", "utopia"}, {"world_model", {{"deter", 64}}}}},
+                                {"train", {{"seed", 1}}}};
+  const nlohmann::json ours = {
+      {"algo", {{"name", "utopia"}, {"world_model", {{"deter", 64}, {"sequence_length", 0}}}}},
+      {"train", {{"seed", 1}, {"threads", 1}}},
+      {"eval", {{"episodes", 4}}}};
+  REQUIRE(runner::without_keys_absent_from(ours, older) == older);
+  // A key both have still counts, at any depth; one the older config has and ours lacks
+  // (a key removed since) is a difference too.
+  auto changed = ours;
+  changed["algo"]["world_model"]["deter"] = 32;
+  REQUIRE(runner::without_keys_absent_from(changed, older) != older);
+  auto removed = ours;
+  removed["train"].erase("seed");
+  REQUIRE(runner::without_keys_absent_from(removed, older) != older);
+}
+
 TEST_CASE("a checkpoint write that runs out of space fails cleanly and keeps the last one",
           "[runner][checkpoint]") {
   // A file-size limit stands in for a full disk: writes past 1 MiB fail (EFBIG).

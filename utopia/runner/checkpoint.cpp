@@ -53,7 +53,8 @@ void load_algorithm_from(torch::serialize::InputArchive& archive, const std::str
 // a checkpoint only into the experiment that wrote it; the message names the first key
 // that differs.
 void check_same_experiment(const std::string& path, const json& meta, const json& config) {
-  const json theirs = experiment_identity(meta.at("config")), ours = experiment_identity(config);
+  const json theirs = experiment_identity(meta.at("config"));
+  const json ours = without_keys_absent_from(experiment_identity(config), theirs);
   if (theirs == ours) return;
   const std::string pointer = json::diff(theirs, ours).at(0).at("path").get<std::string>();
   const std::string key = first_differing_key(theirs, ours);
@@ -78,6 +79,20 @@ json experiment_identity(json config) {
   config.erase("description");
   config.erase("log");
   return config;
+}
+
+json without_keys_absent_from(json ours, const json& older) {
+  if (!ours.is_object() || !older.is_object()) return ours;
+  for (auto it = ours.begin(); it != ours.end();) {
+    auto there = older.find(it.key());
+    if (there == older.end()) {
+      it = ours.erase(it);
+    } else {
+      *it = without_keys_absent_from(*it, *there);
+      ++it;
+    }
+  }
+  return ours;
 }
 
 std::string first_differing_key(const json& a, const json& b) {

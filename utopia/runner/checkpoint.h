@@ -25,6 +25,10 @@ void save_checkpoint(const std::string& path, const nlohmann::json& config,
 // and its run directory: the resolved config without the budgets (train.env_steps,
 // train.episodes), name, description and log settings.
 nlohmann::json experiment_identity(nlohmann::json config);
+// `ours` without the object keys, at any depth, that `older` lacks: keys added to the
+// framework after `older` was written, which default to the behaviour it had, so a
+// checkpoint of an earlier build still loads. (Whoever adds a key keeps that rule.)
+nlohmann::json without_keys_absent_from(nlohmann::json ours, const nlohmann::json& older);
 // The first key, as "train.seed", at which two configs differ (they must differ).
 std::string first_differing_key(const nlohmann::json& a, const nlohmann::json& b);
 
