@@ -75,8 +75,13 @@ TEST_CASE("truncated returns on hand values", "[algos][diagnostics]") {
 
 TEST_CASE("diagnostics: an exact world model imagines the real return of its starts",
           "[algos][diagnostics]") {
+  // Whole episodes, and chunks of 2 steps: the real return still runs to the episode's
+  // end, past the chunk, as the imagined one does.
+  const int64_t sequence_length = GENERATE(0, 2);
+  INFO("sequence_length " << sequence_length);
   torch::manual_seed(3);
   algos::ModelBasedOptions o;
+  o.world_model.sequence_length = sequence_length;
   o.purifier = algos::PurifierKind::shared_encoder;
   o.world_model.deter = 32;
   o.world_model.hidden = 32;

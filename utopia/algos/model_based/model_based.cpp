@@ -134,8 +134,11 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
     std::vector<float> uniform(static_cast<size_t>(e * n * n_actions_), 0.0f);
     choose_masked_actions(uniform.data(), avail, e * n, n_actions_, true, rng_, probs_, actions);
   } else {
+    const auto seen = options_.behaviour.actor_input == ActorInput::decoded
+                          ? world_model_->decode(world_model_->features(h, stoch_))
+                          : s_hat;
     auto logits =
-        std::get<0>(actor_->forward(modules::append_agent_id(s_hat), torch::Tensor())).contiguous();
+        std::get<0>(actor_->forward(modules::append_agent_id(seen), torch::Tensor())).contiguous();
     choose_masked_actions(logits.data_ptr<float>(), avail, e * n, n_actions_, explore, rng_, probs_,
                           actions);
   }
@@ -328,10 +331,7 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
     starts.stoch = pass.sequence.stoch.flatten(0, 1).index_select(0, pick);
     starts.prev_action =
         pass.prev_action.flatten(0, 1).index_select(0, pick).view({-1, n_agents_, n_actions_});
-    starts.real_return =
-        truncated_returns(s.data.reward * s.data.filled, options_.behaviour.ppo.gamma, horizon())
-            .flatten()
-            .index_select(0, pick);
+    starts.real_return = s.real_return.flatten().index_select(0, pick);
   }
   ++model_updates_;
   return m;
