@@ -36,13 +36,6 @@ enum class RewardHead {
   mse,
 };
 enum class HorizonMode { dynamic, fixed };
-// What the actor sees when acting in the env. In imagination it always sees the world
-// model's decoding of each agent's observation from the model state.
-enum class ActorInput {
-  purified,  // the agent's purified observation (decentralised, as the paper)
-  decoded,   // the decoding from the posterior model state, as in imagination (the
-             // state embeds every agent's observation: centralised execution)
-};
 enum class BehaviourAlgo {
   ppo,
   actor_critic,  // Dreamer-style REINFORCE on lambda-returns
@@ -126,7 +119,6 @@ struct BehaviourConfig {
   double critic_lr = 5e-4;
   int64_t hidden = 128;
   double avail_threshold = 0.5;  // predicted availability above this is available
-  ActorInput actor_input = ActorInput::purified;
 };
 
 struct ModelBasedOptions {
