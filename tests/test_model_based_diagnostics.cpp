@@ -58,6 +58,18 @@ class CountdownEnv final : public envs::Env {
   int t_ = 0;
 };
 
+// A small learner acting from the first step: world model of width `width`, 4 x 4 latents.
+algos::ModelBasedOptions small_options(int64_t width) {
+  algos::ModelBasedOptions o;
+  o.world_model.deter = o.world_model.hidden = o.world_model.embed = width;
+  o.world_model.groups = o.world_model.classes = 4;
+  o.diffusion.widths = {16};
+  o.guidance.hidden = 16;
+  o.behaviour.hidden = 16;
+  o.prefill_steps = 0;
+  return o;
+}
+
 }  // namespace
 
 TEST_CASE("truncated returns on hand values", "[algos][diagnostics]") {
@@ -80,20 +92,13 @@ TEST_CASE("diagnostics: an exact world model imagines the real return of its sta
   const int64_t sequence_length = GENERATE(0, 2);
   INFO("sequence_length " << sequence_length);
   torch::manual_seed(3);
-  algos::ModelBasedOptions o;
+  algos::ModelBasedOptions o = small_options(32);
   o.world_model.sequence_length = sequence_length;
   o.purifier = algos::PurifierKind::shared_encoder;
-  o.world_model.deter = 32;
-  o.world_model.hidden = 32;
-  o.world_model.groups = 4;
-  o.world_model.classes = 4;
-  o.world_model.embed = 32;
   o.world_model.lr = 3e-3;
   o.horizon.mode = algos::HorizonMode::fixed;
   o.horizon.fixed = 6;  // past the episode: the model's termination is tested too
   o.behaviour.starts = 64;
-  o.behaviour.hidden = 16;
-  o.prefill_steps = 0;
   o.model_updates_per_step = 4;
   o.behaviour_updates_per_step = 0.25;
   envs::EnvMaker maker = [] { return std::make_unique<CountdownEnv>(); };
@@ -136,17 +141,8 @@ TEST_CASE("diagnostics: an exact world model imagines the real return of its sta
 
 TEST_CASE("diagnostics: UTOPIA logs its split weights per feature group", "[algos][diagnostics]") {
   torch::manual_seed(4);
-  algos::ModelBasedOptions o;
-  o.world_model.deter = 16;
-  o.world_model.hidden = 16;
-  o.world_model.groups = 4;
-  o.world_model.classes = 4;
-  o.world_model.embed = 16;
-  o.diffusion.widths = {16};
-  o.guidance.hidden = 16;
+  algos::ModelBasedOptions o = small_options(16);
   o.behaviour.starts = 16;
-  o.behaviour.hidden = 16;
-  o.prefill_steps = 0;
   o.model_updates_per_step = 0.25;
   o.behaviour_updates_per_step = 0.25;
   envs::EnvMaker maker = [] { return std::make_unique<CountdownEnv>(); };
