@@ -87,7 +87,9 @@ void check_compatible(const json& before, const Suite& suite, const std::string&
           "cells and raised budgets can continue a suite: use another --out.",
           dir, id));
     const Cell& c = *it->second;
-    const json identity = runner::experiment_identity(c.config);
+    // Keys added to the framework since the suite started do not count (as for checkpoints).
+    const json identity =
+        runner::without_keys_absent_from(runner::experiment_identity(c.config), old.at("identity"));
     if (identity != old.at("identity"))
       throw UserError(fmt::format(
           "\"{}\" holds cell {} with a different experiment config ({} changed); only added "
