@@ -1,6 +1,7 @@
 // UTOPIA and Dreamer-MA (and the paper's Table 1 variants): one learner whose
 // switches are ModelBasedOptions. Each training round after new episodes:
-//   1. world-model step(s): sample whole episodes from replay; purify every row in one
+//   1. world-model step(s): sample episodes from replay (whole, or chunks of
+//      world_model.sequence_length steps); purify every row in one
 //      batched call (context: last action, agent id and the model state h_t cached in
 //      replay from acting time, refreshed whenever the world model passes over that
 //      step); one gradient step each for the denoiser (or VAE), the guidance model
