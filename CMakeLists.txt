@@ -143,7 +143,7 @@ target_link_libraries(utopia PRIVATE utopia_lib CLI11::CLI11)
 target_compile_definitions(utopia PRIVATE UTOPIA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 utopia_warnings(utopia)
 
-# The GEMM rate at the learners' shapes (a benchmark that prints figures; docs/performance.md).
+# The GEMM rate at the learners' shapes (a benchmark that prints figures; docs/results.md).
 add_executable(utopia_gemm_rate tools/gemm_rate.cpp)
 target_link_libraries(utopia_gemm_rate PRIVATE utopia_lib)
 utopia_warnings(utopia_gemm_rate)

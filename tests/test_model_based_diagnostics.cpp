@@ -70,6 +70,25 @@ algos::ModelBasedOptions small_options(int64_t width) {
   return o;
 }
 
+// A learner on `num_envs` copies of the countdown, trained one batch of episodes at a time.
+struct CountdownRun {
+  CountdownRun(const algos::ModelBasedOptions& options, int num_envs)
+      : runner([] { return std::make_unique<CountdownEnv>(); }, num_envs, 1),
+        learner(runner.spec(), options, 1) {}
+  // One episode per env, observed and trained on: the rows train() returned.
+  std::vector<MetricRow> train_one_batch() {
+    data::EpisodeBatch batch;
+    env_steps += runner.run(learner, env_steps, true, &batch).env_steps;
+    episodes += batch.n_episodes;
+    learner.observe(batch);
+    return learner.train(env_steps, episodes);
+  }
+
+  runner::EpisodeRunner runner;
+  algos::ModelBased learner;
+  int64_t env_steps = 0, episodes = 0;
+};
+
 }  // namespace
 
 TEST_CASE("truncated returns on hand values", "[algos][diagnostics]") {
@@ -101,20 +120,11 @@ TEST_CASE("diagnostics: an exact world model imagines the real return of its sta
   o.behaviour.starts = 64;
   o.model_updates_per_step = 4;
   o.behaviour_updates_per_step = 0.25;
-  envs::EnvMaker maker = [] { return std::make_unique<CountdownEnv>(); };
-  runner::EpisodeRunner runner(maker, 2, 1);
-  algos::ModelBased learner(runner.spec(), o, 1);
-
+  CountdownRun run(o, 2);
   std::vector<MetricRow> last;
-  int64_t env_steps = 0;
-  for (int64_t episodes = 2; episodes <= 120; episodes += 2) {
-    data::EpisodeBatch batch;
-    env_steps += runner.run(learner, env_steps, true, &batch).env_steps;
-    learner.observe(batch);
-    last = learner.train(env_steps, episodes);
-  }
+  while (run.episodes < 120) last = run.train_one_batch();
   double imagined = -1, real = -1;
-  bool heldout = false;
+  bool heldout = false, phase_kl = false;
   for (const auto& row : last) {
     if (row.count("diagnostics/imagined_return")) {
       imagined = row.at("diagnostics/imagined_return");
@@ -126,9 +136,13 @@ TEST_CASE("diagnostics: an exact world model imagines the real return of its sta
       REQUIRE(row.count("heldout/cont_loss"));
       REQUIRE(row.count("heldout/avail_loss"));
     }
-    if (row.count("behaviour/phase_kl")) REQUIRE(row.at("behaviour/phase_kl") >= 0.0);
+    if (row.count("behaviour/phase_kl")) {
+      phase_kl = true;
+      REQUIRE(row.at("behaviour/phase_kl") > 0.0);  // a PPO phase moves the policy
+    }
   }
   REQUIRE(heldout);
+  REQUIRE(phase_kl);
   // Starts are non-terminal steps t = 0..3 of the real episodes: their real returns range
   // from 4 (t = 3) to 1 + 2 g + 3 g^2 + 4 g^3 = 9.80 (t = 0), g = 0.99.
   REQUIRE(real > 4.0);
@@ -136,7 +150,7 @@ TEST_CASE("diagnostics: an exact world model imagines the real return of its sta
   INFO("imagined " << imagined << ", real " << real);
   REQUIRE(std::abs(imagined - real) < 0.01 * real);
   // Dreamer-MA has no split, so no split columns.
-  for (const auto& name : learner.metric_names()) REQUIRE(name.rfind("split/", 0) != 0);
+  for (const auto& name : run.learner.metric_names()) REQUIRE(name.rfind("split/", 0) != 0);
 }
 
 TEST_CASE("diagnostics: UTOPIA logs its split weights per feature group", "[algos][diagnostics]") {
@@ -145,16 +159,11 @@ TEST_CASE("diagnostics: UTOPIA logs its split weights per feature group", "[algo
   o.behaviour.starts = 16;
   o.model_updates_per_step = 0.25;
   o.behaviour_updates_per_step = 0.25;
-  envs::EnvMaker maker = [] { return std::make_unique<CountdownEnv>(); };
-  runner::EpisodeRunner runner(maker, 1, 1);
-  algos::ModelBased learner(runner.spec(), o, 1);
-  const auto names = learner.metric_names();
+  CountdownRun run(o, 1);
+  const auto names = run.learner.metric_names();
   for (const char* name : {"split/task/w_x", "split/task/w_y", "split/task/w_z"})
     REQUIRE(std::count(names.begin(), names.end(), name) == 1);
-  data::EpisodeBatch batch;
-  const int64_t steps = runner.run(learner, 0, true, &batch).env_steps;
-  learner.observe(batch);
-  const auto rows = learner.train(steps, 1);
+  const auto rows = run.train_one_batch();
   REQUIRE(rows.size() >= 2);
   const MetricRow& row = rows.back();
   // The split is a softmax over (x, y, z) per feature: its group means sum to 1, and it

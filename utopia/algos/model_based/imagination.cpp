@@ -8,13 +8,11 @@
 namespace utopia::algos {
 
 torch::Tensor truncated_returns(const torch::Tensor& reward, double gamma, int64_t horizon) {
-  const int64_t b = reward.size(0), l = reward.size(1);
-  auto padded = torch::cat({reward, torch::zeros({b, horizon + 1}, reward.options())}, 1);
-  auto out = torch::zeros({b, l + 1}, reward.options());
-  double discount = 1.0;
-  for (int64_t k = 0; k < horizon; ++k, discount *= gamma)
-    out += discount * padded.slice(1, k, k + l + 1);
-  return out;
+  // Every window of `horizon` rewards (zero-padded past the end) against gamma^k: one
+  // matrix-vector product, not a loop over k.
+  auto padded = torch::cat({reward, torch::zeros({reward.size(0), horizon}, reward.options())}, 1);
+  auto discounts = torch::pow(gamma, torch::arange(horizon, torch::kFloat64)).to(reward.dtype());
+  return padded.unfold(1, horizon, 1).matmul(discounts);  // [B, L+1]
 }
 
 ImaginedBatch imagine(WorldModel& wm, modules::PolicyNet& actor, const ImaginationStart& start,
