@@ -20,7 +20,7 @@ include(cmake/Ccache.cmake)
 include(cmake/Dependencies.cmake)
 include(cmake/Warnings.cmake)
 
-# Layers, bottom up: core (no LibTorch) <- envs (no LibTorch) <- modules <- lib (data, algos, runner) <- cli.
+# Layers, bottom up: core (no LibTorch) <- envs (no LibTorch) <- distributed <- modules <- lib (data, algos, runner) <- cli.
 add_library(utopia_core STATIC
   utopia/core/config.cpp
   utopia/core/experiment_file.cpp
@@ -72,6 +72,16 @@ if(UTOPIA_ENVS_ARCH)
   endif()
 endif()
 
+# Data parallelism on LibTorch's c10d: TCPStore rendezvous, ProcessGroupGloo collectives.
+add_library(utopia_distributed STATIC
+  utopia/distributed/group.cpp
+  utopia/distributed/gradient_average.cpp
+  utopia/distributed/local_launch.cpp)
+target_link_libraries(utopia_distributed PUBLIC utopia_core ${TORCH_LIBRARIES} PRIVATE ${UTOPIA_GLOO})
+# c10d's Gloo classes are declared only with USE_C10D_GLOO (Debian's libtorch is built with it).
+target_compile_definitions(utopia_distributed PRIVATE USE_C10D_GLOO)
+utopia_warnings(utopia_distributed)
+
 add_library(utopia_modules STATIC
   modules/recurrent_agent.cpp
   modules/qmix_mixer.cpp
@@ -86,7 +96,7 @@ add_library(utopia_modules STATIC
   modules/two_hot.cpp
   modules/guided_sampling.cpp
   modules/agent_head.cpp)
-target_link_libraries(utopia_modules PUBLIC utopia_core ${TORCH_LIBRARIES})
+target_link_libraries(utopia_modules PUBLIC utopia_core utopia_distributed ${TORCH_LIBRARIES})
 utopia_warnings(utopia_modules)
 if(UTOPIA_USE_PCH)
   target_precompile_headers(utopia_modules PRIVATE cmake/torch_pch.h)
@@ -96,6 +106,7 @@ add_library(utopia_lib STATIC
   utopia/data/episode_buffer.cpp
   utopia/algos/registry.cpp
   utopia/algos/serialize.cpp
+  utopia/algos/data_parallel.cpp
   utopia/algos/scripted/scripted.cpp
   utopia/algos/value_based/qmix_options.cpp
   utopia/algos/value_based/td_lambda.cpp

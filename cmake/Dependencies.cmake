@@ -14,6 +14,13 @@ utopia_require(CLI11 libcli11-dev)
 utopia_require(nlohmann_json nlohmann-json3-dev)
 utopia_require(fmt libfmt-dev)
 utopia_require(ZLIB zlib1g-dev)
+# Gloo, under LibTorch's c10d ProcessGroupGloo: the library comes with libtorch, its
+# headers (which c10d's include) with libgloo-dev.
+find_library(UTOPIA_GLOO gloo)
+find_path(UTOPIA_GLOO_INCLUDE gloo/algorithm.h)
+if(NOT UTOPIA_GLOO OR NOT UTOPIA_GLOO_INCLUDE)
+  message(FATAL_ERROR "utopia needs Gloo's headers and library, which were not found. Install them with: apt-get install libgloo-dev")
+endif()
 if(UTOPIA_BUILD_TESTS)
   utopia_require(Catch2 catch2 2)
 endif()

@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-packages=(cmake g++ make ccache libtorch-dev libopenblas0-openmp libeigen3-dev libcli11-dev
+packages=(cmake g++ make ccache libtorch-dev libgloo-dev libopenblas0-openmp libeigen3-dev libcli11-dev
           nlohmann-json3-dev catch2 libfmt-dev zlib1g-dev python3 python3-numpy python3-matplotlib)
 missing=()
 for p in "${packages[@]}"; do

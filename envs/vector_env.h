@@ -1,6 +1,7 @@
 // N copies of an env stepped in lockstep, with their buffers laid side by side.
 //
-// Seeding rule: episode k of copy i is reset with derive_seed(seed, i, k), so an
+// Seeding rule: episode k of copy i is reset with derive_seed(seed, i, k) (i counts
+// from VectorEnvOptions::first_copy), so an
 // episode is a pure function of (seed, copy, episode index) and a run restarted at
 // an episode boundary with the same counters replays exactly.
 //
@@ -29,6 +30,9 @@ struct VectorEnvOptions {
   int num_envs = 1;
   uint64_t seed = 0;
   bool auto_reset = false;
+  // The seeding index of copy 0: a rank of a data-parallel run steps copies
+  // first_copy .. first_copy + num_envs - 1 of the run's whole set.
+  int first_copy = 0;
 };
 
 class VectorEnv {

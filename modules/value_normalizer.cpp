@@ -2,6 +2,8 @@
 
 #include <torch/torch.h>
 
+#include "utopia/distributed/group.h"
+
 namespace utopia::modules {
 
 ValueNormalizerImpl::ValueNormalizerImpl(ValueNormalizerOptions options) : options_(options) {
@@ -10,13 +12,23 @@ ValueNormalizerImpl::ValueNormalizerImpl(ValueNormalizerOptions options) : optio
   debiasing_term_ = register_buffer("debiasing_term", torch::zeros({1}, torch::kFloat64));
 }
 
-void ValueNormalizerImpl::update(const torch::Tensor& targets, const torch::Tensor& mask) {
+void ValueNormalizerImpl::update(const torch::Tensor& targets, const torch::Tensor& mask,
+                                 distributed::Group* group) {
   torch::NoGradGuard no_grad;
   auto x = targets.to(torch::kFloat64);
   auto m = mask.to(torch::kFloat64).expand_as(x);
-  auto count = m.sum().clamp_min(1.0);
-  auto batch_mean = (x * m).sum() / count;
-  auto batch_mean_sq = (x * x * m).sum() / count;
+  torch::Tensor count, batch_mean, batch_mean_sq;
+  if (group == nullptr) {
+    count = m.sum().clamp_min(1.0);
+    batch_mean = (x * m).sum() / count;
+    batch_mean_sq = (x * x * m).sum() / count;
+  } else {
+    std::vector<torch::Tensor> sums = {torch::stack({(x * m).sum(), (x * x * m).sum(), m.sum()})};
+    group->allreduce_sum(sums);
+    count = sums[0][2].clamp_min(1.0);
+    batch_mean = sums[0][0] / count;
+    batch_mean_sq = sums[0][1] / count;
+  }
   const double b = options_.beta;
   running_mean_.mul_(b).add_(batch_mean * (1 - b));
   running_mean_sq_.mul_(b).add_(batch_mean_sq * (1 - b));

@@ -5,6 +5,10 @@
 #include <torch/nn/module.h>
 #include <torch/nn/modules/linear.h>
 
+namespace utopia::distributed {
+class Group;
+}
+
 namespace utopia::modules {
 
 struct ValueNormalizerOptions {
@@ -16,7 +20,10 @@ class ValueNormalizerImpl : public torch::nn::Module {
  public:
   explicit ValueNormalizerImpl(ValueNormalizerOptions options = {});
   // Updates the statistics with a batch of targets (any shape; masked entries are 0 weight).
-  void update(const torch::Tensor& targets, const torch::Tensor& mask);
+  // With a group, the batch is the union of its ranks' batches (every rank's statistics
+  // stay the same).
+  void update(const torch::Tensor& targets, const torch::Tensor& mask,
+              distributed::Group* group = nullptr);
   torch::Tensor normalize(const torch::Tensor& x) const;
   torch::Tensor denormalize(const torch::Tensor& x) const;
   double mean() const;

@@ -57,8 +57,12 @@ add_test(NAME cli.signals
 add_test(NAME cli.bench
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_bench.sh ${UTOPIA_BIN} ${PROJECT_SOURCE_DIR}
                  ${CLI_WORK}/bench)
+# Data parallel on 2 local ranks: shards, exact resume, SIGKILL of a rank, mismatched ranks.
+add_test(NAME cli.distributed
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_distributed.sh ${UTOPIA_BIN} ${EXPERIMENTS}
+                 ${CLI_WORK}/distributed)
 set_tests_properties(cli.run_eval_resume cli.sigterm_resume cli.hardening cli.signals cli.bench
-                     PROPERTIES TIMEOUT 300)
+                     cli.distributed PROPERTIES TIMEOUT 300)
 
 # smacsim against its built-in AI, 40 greedy episodes each: SMAC's focus-fire heuristic
 # wins most battles on 3m and 8m and loses corridor; random loses.

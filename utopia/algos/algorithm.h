@@ -21,6 +21,10 @@ namespace utopia::envs {
 struct EnvSpec;
 }
 
+namespace utopia::distributed {
+class Group;
+}
+
 namespace utopia::algos {
 
 class Algorithm {
@@ -44,6 +48,14 @@ class Algorithm {
   virtual void load(torch::serialize::InputArchive& archive) = 0;
   // Every trainable parameter, flattened in a fixed order (for tests and digests).
   virtual std::vector<float> parameter_snapshot() const = 0;
+
+  // Data parallelism over `group` (kept for the algorithm's life), before any training:
+  // takes rank 0's parameters and shared statistics, then trains each update on its
+  // share of the batch from its own replay, with gradients and batch statistics
+  // averaged over the group, so every rank holds the same parameters after each step.
+  // Its own randomness (acting, sampling) comes from the seed it was made with, which
+  // differs per rank.
+  virtual void join(distributed::Group& group) = 0;
 };
 
 // Builds an algorithm for an env, with its own seed for everything random in it.

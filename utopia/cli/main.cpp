@@ -23,6 +23,8 @@
 #include "utopia/core/progress.h"
 #include "utopia/core/rng.h"
 #include "utopia/core/stop_signal.h"
+#include "utopia/distributed/group.h"
+#include "utopia/distributed/local_launch.h"
 #include "utopia/runner/checkpoint.h"
 #include "utopia/runner/evaluate.h"
 #include "utopia/runner/experiment.h"
@@ -66,7 +68,90 @@ void print_results(const json& s, const std::string& run_dir) {
   line("run directory", run_dir);
 }
 
-int finish_training(const runner::TrainResult& result, const std::string& run_dir) {
+// How a run is spread over processes: --nproc spawns local ranks; under a launcher
+// (torchrun, srun) the environment says which rank this process is.
+struct DistributedFlags {
+  int nproc = 1;
+  double timeout_seconds = 300;
+  int64_t check_every = 100;
+};
+
+// This process's group, or null for one process. Throws UserError for --nproc that
+// contradicts the launcher's WORLD_SIZE.
+std::shared_ptr<distributed::Group> join_group(const DistributedFlags& flags) {
+  const auto world = distributed::world_from_environment();
+  if (!world || world->size == 1) return nullptr;
+  if (flags.nproc > 1 && flags.nproc != world->size)
+    throw UserError(fmt::format("--nproc {} contradicts the launcher's WORLD_SIZE {}.", flags.nproc,
+                                world->size));
+  distributed::GroupOptions options;
+  options.timeout = std::chrono::milliseconds(static_cast<int64_t>(flags.timeout_seconds * 1000));
+  return std::make_shared<distributed::Group>(*world, options);
+}
+
+bool launch_here(const DistributedFlags& flags) {
+  return flags.nproc > 1 && !distributed::world_from_environment();
+}
+
+// Runs the same command line, without --nproc, as N local ranks; the worst way a rank
+// ended decides the exit code (bad input, then failure, then a stop).
+int launch_local_ranks(const DistributedFlags& flags, int argc, char** argv) {
+  std::vector<std::string> command;
+  for (int i = 0; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--nproc") {
+      ++i;
+      continue;
+    }
+    if (a.rfind("--nproc=", 0) == 0) continue;
+    command.push_back(a);
+  }
+  const auto exits = distributed::run_local_ranks(flags.nproc, command);
+  bool bad_input = false, failed = false, at_once = false, stopped = false;
+  for (const auto& e : exits) {
+    if (e.signal != 0) {
+      std::fprintf(stderr, "error: rank %d was ended by signal %d (%s)\n", e.rank, e.signal,
+                   strsignal(e.signal));
+      failed = true;
+    } else if (e.exit_code == kExitBadInput) {
+      bad_input = true;
+    } else if (e.exit_code == kExitStopped) {
+      stopped = true;
+    } else if (e.exit_code == kExitStoppedAtOnce) {
+      at_once = true;
+    } else if (e.exit_code != 0) {
+      failed = true;
+    }
+  }
+  if (bad_input) return kExitBadInput;
+  if (failed) return kExitFailed;
+  if (at_once) return kExitStoppedAtOnce;
+  if (stopped) return kExitStopped;
+  return kExitOk;
+}
+
+// The run directory every rank uses: rank 0's (it alone makes one).
+std::string shared_run_dir(distributed::Group* group, const std::function<std::string()>& make) {
+  if (group == nullptr) return make();
+  std::string mine;
+  if (group->rank() == 0) {
+    try {
+      mine = "ok:" + make();
+    } catch (const std::exception& e) {
+      mine = std::string("error:") + e.what();
+      group->allgather(mine);
+      throw;
+    }
+  }
+  const std::string first = group->allgather(mine)[0];
+  if (first.rfind("error:", 0) == 0)
+    throw UserError("rank 0 could not make the run directory: " + first.substr(6));
+  return first.substr(3);
+}
+
+int finish_training(const runner::TrainResult& result, const std::string& run_dir,
+                    bool leader = true) {
+  if (!leader) return result.finished ? kExitOk : kExitStopped;
   print_results(result.summary, run_dir);
   if (!result.finished) {
     std::fprintf(
@@ -79,18 +164,25 @@ int finish_training(const runner::TrainResult& result, const std::string& run_di
 }
 
 int cmd_run(const std::string& file, const std::vector<std::string>& sets,
-            std::optional<uint64_t> seed, const std::optional<std::string>& out, bool quiet) {
+            std::optional<uint64_t> seed, const std::optional<std::string>& out, bool quiet,
+            const DistributedFlags& flags) {
   runner::Experiment x = runner::load_experiment(file, sets, seed);
-  std::string run_dir = runner::make_run_dir(x.name, x.train.seed, out);
   runner::TrainerOptions options;
+  options.group = join_group(flags);
+  options.check_every = flags.check_every;
+  std::string run_dir = shared_run_dir(
+      options.group.get(), [&] { return runner::make_run_dir(x.name, x.train.seed, out); });
   options.quiet = quiet;
-  return finish_training(runner::train(x, run_dir, options), run_dir);
+  return finish_training(runner::train(x, run_dir, options), run_dir,
+                         !options.group || options.group->rank() == 0);
 }
 
 int cmd_resume(const std::string& run_dir, std::optional<int64_t> env_steps,
-               std::optional<int64_t> episodes, bool quiet) {
+               std::optional<int64_t> episodes, bool quiet, const DistributedFlags& flags) {
   runner::Experiment x = runner::experiment_of_run(run_dir);
   runner::TrainerOptions options;
+  options.group = join_group(flags);
+  options.check_every = flags.check_every;
   if (env_steps || episodes) {  // new budgets, written once the checkpoint has loaded
     json config = x.config;
     if (env_steps) config["train"]["env_steps"] = *env_steps;
@@ -100,7 +192,8 @@ int cmd_resume(const std::string& run_dir, std::optional<int64_t> env_steps,
   }
   options.resume = true;
   options.quiet = quiet;
-  return finish_training(runner::train(x, run_dir, options), run_dir);
+  return finish_training(runner::train(x, run_dir, options), run_dir,
+                         !options.group || options.group->rank() == 0);
 }
 
 int cmd_eval(const std::string& run_dir, std::optional<int> episodes, const std::string& which) {
@@ -353,6 +446,21 @@ int main(int argc, char** argv) {
   run->add_option("--seed", seed, "the run's seed (train.seed)");
   run->add_option("--out", out, "run directory (default runs/<name>/seed<N>-<time>)");
   run->add_flag("--quiet", quiet, "no progress line or log on stderr");
+  DistributedFlags dist;
+  auto add_distributed = [&dist](CLI::App* cmd) {
+    cmd->add_option("--nproc", dist.nproc,
+                    "data parallel over N local processes (under torchrun or srun: their ranks)")
+        ->check(CLI::Range(1, 1024));
+    cmd->add_option("--dist-timeout", dist.timeout_seconds,
+                    "seconds a rank waits for the others before the run stops with an error")
+        ->capture_default_str()
+        ->check(CLI::Range(1.0, 86400.0));
+    cmd->add_option("--check-every", dist.check_every,
+                    "updates between checks that every rank holds the same parameters (0: none)")
+        ->capture_default_str()
+        ->check(CLI::Range(int64_t{0}, int64_t{1} << 40));
+  };
+  add_distributed(run);
 
   CLI::App* resume = app.add_subcommand("resume", "continue a run from its latest checkpoint");
   resume->add_option("run_dir", run_dir, "run directory")->required();
@@ -360,6 +468,7 @@ int main(int argc, char** argv) {
   resume->add_option("--episodes", resume_episodes,
                      "set the episode budget (train.episodes, 0: none) first");
   resume->add_flag("--quiet", quiet, "no progress line or log on stderr");
+  add_distributed(resume);
 
   CLI::App* eval = app.add_subcommand("eval", "greedy evaluation of a saved policy");
   eval->add_option("run_dir", run_dir, "run directory")->required();
@@ -460,8 +569,10 @@ int main(int argc, char** argv) {
   }
 
   try {
-    if (run->parsed()) return cmd_run(file, sets, seed, out, quiet);
-    if (resume->parsed()) return cmd_resume(run_dir, env_steps, resume_episodes, quiet);
+    if ((run->parsed() || resume->parsed()) && launch_here(dist))
+      return launch_local_ranks(dist, argc, argv);
+    if (run->parsed()) return cmd_run(file, sets, seed, out, quiet, dist);
+    if (resume->parsed()) return cmd_resume(run_dir, env_steps, resume_episodes, quiet, dist);
     if (eval->parsed()) return cmd_eval(run_dir, episodes, which);
     if (digest->parsed()) return cmd_digest(run_dir, which);
     if (list->parsed()) return cmd_list();

@@ -10,6 +10,7 @@
 #include <fstream>
 #include <ostream>
 #include <regex>
+#include <set>
 #include <streambuf>
 
 #include <fmt/format.h>
@@ -215,9 +216,29 @@ std::vector<CheckpointEntry> list_checkpoints(const std::string& dir) {
   return out;
 }
 
+std::string checkpoint_shard_path(const std::string& path, int rank) {
+  const std::string suffix = ".utck";
+  return path.substr(0, path.size() - suffix.size()) + fmt::format(".rank{}", rank) + suffix;
+}
+
 void prune_checkpoints(const std::string& dir, int keep) {
   auto all = list_checkpoints(dir);
-  for (size_t i = 0; i + static_cast<size_t>(keep) < all.size(); ++i) fs::remove(all[i].path);
+  std::set<int64_t> kept;
+  for (size_t i = 0; i < all.size(); ++i) {
+    if (i + static_cast<size_t>(keep) < all.size())
+      fs::remove(all[i].path);
+    else
+      kept.insert(all[i].env_steps);
+  }
+  if (all.empty()) return;
+  static const std::regex kShard(R"(ckpt-(\d{1,18})\.rank\d+\.utck)");
+  for (const auto& entry : fs::directory_iterator(dir)) {
+    std::smatch m;
+    const std::string name = entry.path().filename().string();
+    if (!std::regex_match(name, m, kShard)) continue;
+    const int64_t steps = std::stoll(m[1]);
+    if (kept.count(steps) == 0 && steps < all.back().env_steps) fs::remove(entry.path());
+  }
 }
 
 }  // namespace utopia

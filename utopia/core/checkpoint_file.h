@@ -29,7 +29,11 @@ struct CheckpointEntry {
 // Checkpoints named ckpt-<env_steps>.utck in `dir`, oldest first.
 std::vector<CheckpointEntry> list_checkpoints(const std::string& dir);
 std::string checkpoint_path(const std::string& dir, int64_t env_steps);
-// Deletes all but the newest `keep` checkpoints.
+// The shard of rank `rank` > 0 beside a data-parallel run's checkpoint `path` (which is
+// rank 0's, written after every other shard): ckpt-<env_steps>.rank<R>.utck.
+std::string checkpoint_shard_path(const std::string& path, int rank);
+// Deletes all but the newest `keep` checkpoints, with their shards, and the shards of
+// checkpoints never completed that are older than the newest one.
 void prune_checkpoints(const std::string& dir, int keep);
 
 }  // namespace utopia

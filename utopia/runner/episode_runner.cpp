@@ -9,8 +9,9 @@
 
 namespace utopia::runner {
 
-EpisodeRunner::EpisodeRunner(const envs::EnvMaker& make_env, int num_envs, uint64_t seed)
-    : envs_(make_env, {num_envs, seed, /*auto_reset=*/false}) {}
+EpisodeRunner::EpisodeRunner(const envs::EnvMaker& make_env, int num_envs, uint64_t seed,
+                             int first_copy)
+    : envs_(make_env, {num_envs, seed, /*auto_reset=*/false, first_copy}) {}
 
 BatchResult EpisodeRunner::run(algos::Algorithm& algorithm, int64_t env_steps, bool explore,
                                data::EpisodeBatch* record) {

@@ -18,7 +18,8 @@ struct BatchResult {
 
 class EpisodeRunner {
  public:
-  EpisodeRunner(const envs::EnvMaker& make_env, int num_envs, uint64_t seed);
+  // Steps copies first_copy .. first_copy + num_envs - 1 (their seeding indices).
+  EpisodeRunner(const envs::EnvMaker& make_env, int num_envs, uint64_t seed, int first_copy = 0);
 
   // One episode per env. `explore` picks the behaviour policy; `record`, when not
   // null, receives the episodes. `env_steps` is the schedule clock for exploration.

@@ -13,6 +13,7 @@
 #include "utopia/core/progress.h"
 #include "utopia/core/rng.h"
 #include "utopia/core/stop_signal.h"
+#include "utopia/distributed/group.h"
 #include "utopia/runner/checkpoint.h"
 #include "utopia/runner/episode_runner.h"
 #include "utopia/runner/evaluate.h"
@@ -40,22 +41,50 @@ std::vector<std::string> metric_columns(const std::vector<std::string>& algorith
   return columns;
 }
 
+namespace {
+
+// FNV-1a over the bytes of the parameters: equal digests, equal bits.
+uint64_t digest(const std::vector<float>& values) {
+  uint64_t h = 0xcbf29ce484222325ull;
+  const auto* bytes = reinterpret_cast<const unsigned char*>(values.data());
+  for (size_t i = 0; i < values.size() * sizeof(float); ++i) h = (h ^ bytes[i]) * 0x100000001b3ull;
+  return h;
+}
+
+}  // namespace
+
 Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions options)
     : x_(x),
       run_dir_(std::move(run_dir)),
       checkpoint_dir_((fs::path(run_dir_) / "checkpoints").string()),
       options_(std::move(options)),
       started_(std::chrono::steady_clock::now()),
-      lock_(run_dir_) {
+      group_(options_.group) {
+  const int rank = group_ ? group_->rank() : 0, world = group_ ? group_->size() : 1;
+  if (x.train.num_envs % world != 0)
+    throw UserError(fmt::format(
+        "train.num_envs is {}, which {} ranks cannot share: it must be a multiple of the ranks.",
+        x.train.num_envs, world));
+  if (group_) check_ranks_agree();
+  if (leader()) lock_ = std::make_unique<RunDirLock>(run_dir_);
   fs::create_directories(checkpoint_dir_);
-  if (!options_.resume) write_json_file((fs::path(run_dir_) / "config.json").string(), x.config);
+  if (!options_.resume && leader())
+    write_json_file((fs::path(run_dir_) / "config.json").string(), x.config);
 
   torch::set_num_threads(x.train.threads);
+  // The same initial parameters on every rank (join() also takes rank 0's); each rank's
+  // own randomness (acting, replay sampling) from a stream of its rank, rank 0 keeping
+  // the one-process stream.
   torch::manual_seed(derive_seed(x.train.seed, stream_id("torch")));
   spec_ = x.make_env()->spec();
-  algorithm_ = x.make_algorithm(spec_, derive_seed(x.train.seed, stream_id("algorithm")));
-  runner_ = std::make_unique<EpisodeRunner>(x.make_env, x.train.num_envs,
-                                            derive_seed(x.train.seed, stream_id("train")));
+  const uint64_t algorithm_seed = derive_seed(x.train.seed, stream_id("algorithm"));
+  algorithm_ = x.make_algorithm(
+      spec_, rank == 0 ? algorithm_seed : derive_seed(algorithm_seed, static_cast<uint64_t>(rank)));
+  if (group_) algorithm_->join(*group_);
+  const int envs_per_rank = x.train.num_envs / world;
+  runner_ = std::make_unique<EpisodeRunner>(x.make_env, envs_per_rank,
+                                            derive_seed(x.train.seed, stream_id("train")),
+                                            rank * envs_per_rank);
   st_.eval.next = x.eval.interval;
   st_.log.next = x.log.interval;
   st_.checkpoint.next = x.checkpoint.interval;
@@ -66,31 +95,87 @@ Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions option
     started_over_ = checkpoints.empty();
     if (!started_over_) {
       resumed_from_ = checkpoints.back().path;
-      st_ = load_checkpoint(resumed_from_, x.config, *algorithm_);
+      const std::string mine =
+          rank == 0 ? resumed_from_ : checkpoint_shard_path(resumed_from_, rank);
+      st_ = load_checkpoint(mine, x.config, *algorithm_);
+      if (st_.world_size != world)
+        throw CheckpointError(fmt::format(
+            "checkpoint \"{}\" was written by a run on {} rank(s); resume it on as many "
+            "(utopia resume {} --nproc {}), not on {}.",
+            resumed_from_, st_.world_size, run_dir_, st_.world_size, world));
       runner_->vector_env().set_episode_counters(st_.episode_counters);
       saved_at_ = st_.env_steps;
     }
-    if (options_.rewrite_config)
+    if (options_.rewrite_config && leader())
       write_json_file((fs::path(run_dir_) / "config.json").string(), x.config);
   }
+  st_.world_size = world;
   open_outputs();
+}
+
+bool Trainer::leader() const { return !group_ || group_->rank() == 0; }
+
+void Trainer::check_ranks_agree() {
+  // Every rank must run the same experiment, start or resume alike, in the same place.
+  const json mine = {{"config", x_.config}, {"resume", options_.resume}, {"run_dir", run_dir_}};
+  const std::vector<std::string> all = group_->allgather(mine.dump());
+  for (int r = 1; r < group_->size(); ++r) {
+    const json theirs = json::parse(all[static_cast<size_t>(r)]);
+    const json first = json::parse(all[0]);
+    if (theirs == first) continue;
+    std::string what = theirs["config"] != first["config"]
+                           ? "its config differs at " +
+                                 first_differing_key(first["config"], theirs["config"])
+                           : theirs["resume"] != first["resume"] ? "one resumes, one starts"
+                                                                 : "its run directory differs";
+    throw UserError(fmt::format(
+        "rank {} does not run what rank 0 runs: {}. Start every rank with the same experiment "
+        "file, overrides and run directory.",
+        r, what));
+  }
+}
+
+void Trainer::check_same_parameters() {
+  const std::vector<std::string> all =
+      group_->allgather(std::to_string(digest(algorithm_->parameter_snapshot())));
+  for (int r = 1; r < group_->size(); ++r)
+    if (all[static_cast<size_t>(r)] != all[0])
+      throw distributed::DistributedError(fmt::format(
+          "the ranks' parameters diverged: rank {}'s differ from rank 0's after {} updates (a "
+          "nondeterministic or unsynchronised update); the run stops, its last checkpoint stays.",
+          r, st_.updates));
+  checked_at_updates_ = st_.updates;
+}
+
+bool Trainer::stop_now() {
+  const bool mine =
+      stop_requested() || (options_.stop_when && options_.stop_when(st_.env_steps));
+  if (!group_) return mine;
+  return group_->max(mine ? 1 : 0) > 0;
 }
 
 void Trainer::open_outputs() {
   const Experiment& x = x_;
-  metrics_ = std::make_unique<MetricsWriter>(
-      run_dir_, metric_columns(algorithm_->metric_names(), spec_.reports_win),
-      options_.resume && !started_over_ ? st_.metrics_rows : 0);
+  const bool quiet = options_.quiet || !leader();
+  if (leader())
+    metrics_ = std::make_unique<MetricsWriter>(
+        run_dir_, metric_columns(algorithm_->metric_names(), spec_.reports_win),
+        options_.resume && !started_over_ ? st_.metrics_rows : 0);
   ProgressOptions progress_options;
   progress_options.label = x.name;
   progress_options.total_steps = x.train.env_steps;
   progress_options.total_episodes = x.train.episodes;
   progress_options.force_plain = x.log.progress == "plain";
-  progress_options.silent = options_.quiet || x.log.progress == "off";
+  progress_options.silent = quiet || x.log.progress == "off";
   progress_ = std::make_unique<ProgressLine>(progress_options);
-  log_ = std::make_unique<RunLog>((fs::path(run_dir_) / "log.txt").string(), !options_.quiet);
-  evaluator_ = std::make_unique<Evaluator>(x.make_env, x.eval.episodes, eval_seed(x.train.seed));
+  // Ranks after the first log to log.rank<R>.txt, without echo (their errors reach stderr).
+  const std::string log_name = leader() ? "log.txt" : fmt::format("log.rank{}.txt", group_->rank());
+  log_ = std::make_unique<RunLog>((fs::path(run_dir_) / log_name).string(), !quiet);
+  if (leader())
+    evaluator_ =
+        std::make_unique<Evaluator>(x.make_env, x.eval.episodes, eval_seed(x.train.seed));
   steps_at_start_ = st_.env_steps;
+  updates_at_start_ = st_.updates;
   wall_before_ = st_.wall_seconds;
 }
 
@@ -104,7 +189,7 @@ void Trainer::note(const std::string& message) {
 void Trainer::log_only(const std::string& message) {
   log_->set_echo(false);
   log_->info(message);
-  log_->set_echo(!options_.quiet);
+  log_->set_echo(!options_.quiet && leader());
 }
 
 double Trainer::seconds_here() const {
@@ -125,13 +210,25 @@ void Trainer::save() {
   st_.wall_seconds = wall_before_ + seconds_here();
   st_.episode_counters = runner_->vector_env().episode_counters();
   std::string path = checkpoint_path(checkpoint_dir_, st_.env_steps);
-  save_checkpoint(path, x_.config, st_, *algorithm_);
-  prune_checkpoints(checkpoint_dir_, x_.checkpoint.keep);
+  if (group_) {
+    // Whole or absent: every other rank's shard is on disk before rank 0's file, the one
+    // a resume looks for, is written (each file atomically).
+    if (!leader()) save_checkpoint(checkpoint_shard_path(path, group_->rank()), x_.config, st_, *algorithm_);
+    group_->barrier();
+  }
+  if (leader()) {
+    save_checkpoint(path, x_.config, st_, *algorithm_);
+    prune_checkpoints(checkpoint_dir_, x_.checkpoint.keep);
+  }
   log_only(fmt::format("checkpoint {}", path));
   saved_at_ = st_.env_steps;
 }
 
 void Trainer::evaluate(MetricRow& row) {
+  if (!leader()) {  // rank 0 evaluates; the others wait for it at the next collective
+    st_.eval.advance(x_.eval.interval, st_.env_steps);
+    return;
+  }
   EvalResult ev = evaluator_->evaluate(*algorithm_);
   EvalRecord record;
   record.env_steps = st_.env_steps;
@@ -152,6 +249,17 @@ void Trainer::evaluate(MetricRow& row) {
 }
 
 void Trainer::write_row(MetricRow& row) {
+  if (group_) {  // the row covers every rank's episodes and updates
+    const std::vector<std::string> all = group_->allgather(st_.open_row.to_json().dump());
+    OpenRow merged;
+    for (const std::string& r : all) merged.merge(OpenRow::from_json(json::parse(r)));
+    st_.open_row = merged;
+  }
+  if (!leader()) {
+    st_.open_row = OpenRow{};
+    st_.log.advance(x_.log.interval, st_.env_steps);
+    return;
+  }
   const OpenRow& open = st_.open_row;
   row["env_steps"] = static_cast<double>(st_.env_steps);
   row["episodes"] = static_cast<double>(st_.episodes);
@@ -189,8 +297,15 @@ void Trainer::after_batch(bool last) {
 void Trainer::collect_and_train() {
   data::EpisodeBatch batch;
   BatchResult result = runner_->run(*algorithm_, st_.env_steps, /*explore=*/true, &batch);
-  st_.env_steps += result.env_steps;
-  st_.episodes += static_cast<int64_t>(result.episodes.size());
+  int64_t steps = result.env_steps, episodes = static_cast<int64_t>(result.episodes.size());
+  if (group_) {  // the run's clocks count every rank's steps
+    std::vector<torch::Tensor> counts = {torch::tensor({steps, episodes}, torch::kInt64)};
+    group_->allreduce_sum(counts);
+    steps = counts[0][0].item<int64_t>();
+    episodes = counts[0][1].item<int64_t>();
+  }
+  st_.env_steps += steps;
+  st_.episodes += episodes;
   for (const auto& e : result.episodes) st_.open_row.add_episode(e);
   algorithm_->observe(batch);
   for (const MetricRow& update : algorithm_->train(st_.env_steps, st_.episodes)) {
@@ -203,6 +318,8 @@ void Trainer::collect_and_train() {
     st_.open_row.add_update(update);
     ++st_.updates;
   }
+  if (group_ && options_.check_every > 0 && st_.updates - checked_at_updates_ >= options_.check_every)
+    check_same_parameters();
 }
 
 TrainResult Trainer::run() {
@@ -244,7 +361,7 @@ TrainResult Trainer::run() {
 TrainResult Trainer::run_loop() {
   bool stopped = false;
   while (!budget_spent()) {
-    if (stop_requested() || (options_.stop_when && options_.stop_when(st_.env_steps))) {
+    if (stop_now()) {
       stopped = true;
       break;
     }
@@ -254,14 +371,17 @@ TrainResult Trainer::run_loop() {
                       st_.last_eval ? st_.last_eval->describe() : "");
   }
   // A budget of 0 env steps: evaluation only (scripted policies, untrained baselines).
-  if (!stopped && !st_.last_eval) after_batch(true);
+  // Rank 0 alone holds the evaluations, so it decides for every rank.
+  bool never_evaluated = !st_.last_eval;
+  if (group_) never_evaluated = group_->max(leader() && never_evaluated ? 1 : 0) > 0;
+  if (!stopped && never_evaluated) after_batch(true);
   if (stopped && saved_at_ != st_.env_steps) save();
   progress_->finish();
 
   TrainResult result;
   result.finished = budget_spent();
   result.summary = summary(result.finished);
-  write_json_file((fs::path(run_dir_) / "summary.json").string(), result.summary);
+  if (leader()) write_json_file((fs::path(run_dir_) / "summary.json").string(), result.summary);
   if (stopped) {
     mark_stop_in_good_order();  // a second signal from here on exits as a clean stop
     note(fmt::format("stopped at {} env steps; resume with: utopia resume {}", st_.env_steps,
@@ -276,7 +396,7 @@ json Trainer::summary(bool finished) const {
   const double wall = wall_before_ + seconds_here();
   const std::optional<EvalRecord>& ev = st_.last_eval;
   auto or_null = [](const std::optional<double>& v) { return v ? json(*v) : json(nullptr); };
-  return {
+  json j = {
       {"name", x_.name},
       {"env", x_.env_name},
       {"algo", x_.algo_name},
@@ -299,6 +419,18 @@ json Trainer::summary(bool finished) const {
       {"best_eval_return", st_.best_eval ? json(st_.best_eval->return_mean) : json(nullptr)},
       {"best_eval_first_env_steps", st_.best_eval ? json(st_.best_eval->env_steps) : json(nullptr)},
   };
+  if (group_) {
+    // Rank 0's time in collectives since this process started (its share of the run's cost).
+    auto stats = [](const distributed::CollectiveStats& c) {
+      return json{{"calls", c.calls}, {"bytes", c.bytes}, {"seconds", c.seconds}};
+    };
+    j["distributed"] = {{"ranks", group_->size()},
+                        {"seconds_here", seconds_here()},
+                        {"updates_here", st_.updates - updates_at_start_},
+                        {"collectives", stats(group_->all_stats())},
+                        {"gradient_allreduce", stats(group_->gradient_stats())}};
+  }
+  return j;
 }
 
 TrainResult train(const Experiment& experiment, const std::string& run_dir,

@@ -17,6 +17,10 @@
 #include "utopia/runner/run_dir.h"
 #include "utopia/runner/trainer_state.h"
 
+namespace utopia::distributed {
+class Group;
+}
+
 namespace utopia {
 class MetricsWriter;
 class ProgressLine;
@@ -37,6 +41,15 @@ struct TrainerOptions {
   // Stops (with a checkpoint, as a signal would) before a batch once this returns
   // true for the current env step count. For tests of interruption and resume.
   std::function<bool(int64_t env_steps)> stop_when;
+  // Data parallel over this group's ranks (null: one process). Rank r steps env copies
+  // r * E/W .. (r+1) * E/W - 1 of the run's E (train.num_envs must divide by W) and
+  // trains on its own replay with gradients averaged over the group. Rank 0 alone
+  // evaluates and writes the metrics, log, summary and config; every rank writes its
+  // checkpoint shard, rank 0 last.
+  std::shared_ptr<distributed::Group> group;
+  // Data parallel: every this many updates, the ranks compare a digest of their
+  // parameters and stop with an error if they differ (0: never).
+  int64_t check_every = 100;
 };
 
 struct TrainResult {
@@ -62,6 +75,10 @@ class Trainer {
   void write_row(MetricRow& row);
   void save();
   bool budget_spent() const;
+  bool stop_now();  // a signal or stop_when, agreed by every rank
+  bool leader() const;  // writes the run's files (rank 0, or the one process)
+  void check_ranks_agree();  // same config (at start) on every rank
+  void check_same_parameters();
   double seconds_here() const;
   double sps_here() const;
   nlohmann::json summary(bool finished) const;
@@ -72,7 +89,8 @@ class Trainer {
   const std::string run_dir_, checkpoint_dir_;
   const TrainerOptions options_;
   const std::chrono::steady_clock::time_point started_;
-  RunDirLock lock_;  // held for the trainer's life: one writer per run directory
+  std::shared_ptr<distributed::Group> group_;
+  std::unique_ptr<RunDirLock> lock_;  // rank 0's, for its life: one writer per run directory
   envs::EnvSpec spec_;
   std::unique_ptr<algos::Algorithm> algorithm_;
   std::unique_ptr<EpisodeRunner> runner_;
@@ -82,10 +100,11 @@ class Trainer {
   std::unique_ptr<ProgressLine> progress_;
   std::unique_ptr<RunLog> log_;
   std::unique_ptr<Evaluator> evaluator_;
-  int64_t steps_at_start_ = 0;
+  int64_t steps_at_start_ = 0, updates_at_start_ = 0;
   double wall_before_ = 0;
   int64_t saved_at_ = -1;
   bool started_over_ = false;  // resumed a run that never wrote a checkpoint: from step 0
+  int64_t checked_at_updates_ = 0;
 };
 
 // Runs (or resumes) `experiment` in `run_dir`: Trainer(...).run().

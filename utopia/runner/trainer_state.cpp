@@ -28,6 +28,18 @@ void OpenRow::add_update(const MetricRow& row) {
   }
 }
 
+void OpenRow::merge(const OpenRow& other) {
+  return_sum += other.return_sum;
+  length_sum += other.length_sum;
+  wins += other.wins;
+  episodes += other.episodes;
+  for (const auto& [name, sc] : other.algo) {
+    auto& [sum, count] = algo[name];
+    sum += sc.first;
+    count += sc.second;
+  }
+}
+
 json OpenRow::to_json() const {
   json a = json::object();
   for (const auto& [name, sc] : algo) a[name] = {sc.first, sc.second};
@@ -78,7 +90,7 @@ EvalRecord EvalRecord::from_json(const json& j) {
 }
 
 json TrainerState::to_json() const {
-  return {{"env_steps", env_steps},
+  json j = {{"env_steps", env_steps},
           {"episodes", episodes},
           {"updates", updates},
           {"metrics_rows", metrics_rows},
@@ -92,6 +104,8 @@ json TrainerState::to_json() const {
           {"best_eval", best_eval ? json{{"return_mean", best_eval->return_mean},
                                          {"env_steps", best_eval->env_steps}}
                                   : json(nullptr)}};
+  if (world_size > 1) j["world_size"] = world_size;  // one process: as before
+  return j;
 }
 
 TrainerState TrainerState::from_json(const json& j) {
@@ -100,6 +114,7 @@ TrainerState TrainerState::from_json(const json& j) {
   s.episodes = j.at("episodes").get<int64_t>();
   s.updates = j.at("updates").get<int64_t>();
   s.metrics_rows = j.at("metrics_rows").get<int64_t>();
+  s.world_size = j.value("world_size", 1);
   s.eval.next = j.at("next_eval").get<int64_t>();
   s.log.next = j.at("next_log").get<int64_t>();
   s.checkpoint.next = j.at("next_checkpoint").get<int64_t>();

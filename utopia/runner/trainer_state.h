@@ -24,6 +24,8 @@ struct OpenRow {
 
   void add_episode(const envs::EpisodeStats& e);
   void add_update(const MetricRow& row);
+  // Adds another rank's sums (a data-parallel run's row covers all ranks).
+  void merge(const OpenRow& other);
   nlohmann::json to_json() const;
   static OpenRow from_json(const nlohmann::json& j);  // {} (older checkpoints): empty
 };
@@ -63,6 +65,7 @@ struct TrainerState {
   int64_t metrics_rows = 0;  // rows written to the metrics files
   DueClock eval, log, checkpoint;
   double wall_seconds = 0.0;  // spent in all processes so far
+  int world_size = 1;         // ranks of the run (a checkpoint resumes on as many)
   std::vector<int64_t> episode_counters;
   OpenRow open_row;
   std::optional<EvalRecord> last_eval;

@@ -7,11 +7,13 @@
 
 #include "modules/agent_id.h"
 #include "utopia/algos/action_sampling.h"
+#include "utopia/algos/data_parallel.h"
 #include "utopia/algos/mappo/chunking.h"
 #include "utopia/algos/ppo/gae.h"
 #include "utopia/algos/ppo/masks.h"
 #include "utopia/algos/ppo/ppo_update.h"
 #include "utopia/algos/serialize.h"
+#include "utopia/distributed/group.h"
 
 namespace utopia::algos {
 
@@ -182,7 +184,7 @@ MetricRow Mappo::update(const data::EpisodeBatch& b, int64_t env_steps) {
     old_values = critic_values.slice(1, 0, steps);
     if (options_.value_norm) {
       const double old_mean = value_norm_->mean(), old_std = value_norm_->stddev();
-      value_norm_->update(returns, mask);
+      value_norm_->update(returns, mask, group_);
       if (options_.popart) {
         const double mean = value_norm_->mean(), std = value_norm_->stddev();
         modules::popart_rescale(critic_->head(), old_mean, old_std, mean, std);
@@ -190,7 +192,7 @@ MetricRow Mappo::update(const data::EpisodeBatch& b, int64_t env_steps) {
       }
       returns = value_norm_->normalize(returns);
     }
-    advantages = masked_normalize(advantages, mask);
+    advantages = masked_normalize(advantages, mask, group_);
   }
 
   auto units = [&](const torch::Tensor& per_row_tensor) {
@@ -218,7 +220,10 @@ MetricRow Mappo::update(const data::EpisodeBatch& b, int64_t env_steps) {
   }
   // Each epoch shuffles the kept units; mini-batch g takes every groups-th of them.
   const int64_t n_kept = static_cast<int64_t>(kept.size());
-  const int64_t groups = std::min(options_.ppo.num_mini_batch, n_kept);
+  // Every rank takes the same number of steps (each is a collective): the fewest units
+  // of any rank bound the mini-batches.
+  const int64_t n_units = group_ ? group_->min(n_kept) : n_kept;
+  const int64_t groups = std::min(options_.ppo.num_mini_batch, n_units);
   auto mini_batches = [&](int64_t /*epoch*/) {
     std::shuffle(kept.begin(), kept.end(), rng_);
     std::vector<torch::Tensor> out;
@@ -230,9 +235,10 @@ MetricRow Mappo::update(const data::EpisodeBatch& b, int64_t env_steps) {
     return out;
   };
   PpoUpdateOptions update_options;
-  update_options.epochs = n_kept > 0 ? options_.ppo.ppo_epochs : 0;
+  update_options.epochs = n_units > 0 ? options_.ppo.ppo_epochs : 0;
   update_options.loss = ppo_loss_options(options_.ppo);
   update_options.step = ppo_step_options(options_.ppo);
+  update_options.step.group = group_;
   MetricRow sums = ppo_update(data, actor_, *actor_optimizer_, critic_, *critic_optimizer_,
                               update_options, mini_batches);
   if (options_.linear_lr_decay) sums["losses/actor_lr"] = learning_rate(*actor_optimizer_);
@@ -275,6 +281,11 @@ void Mappo::load(torch::serialize::InputArchive& archive) {
   torch::Tensor updates;
   archive.read("updates", updates);
   updates_ = updates.item<int64_t>();
+}
+
+void Mappo::join(distributed::Group& group) {
+  group_ = &group;
+  take_first_rank_state(group, {actor_.get(), critic_.get(), value_norm_.get()});
 }
 
 std::vector<float> Mappo::parameter_snapshot() const {

@@ -39,6 +39,7 @@ class Mappo final : public Algorithm {
   void save(torch::serialize::OutputArchive& archive) const override;
   void load(torch::serialize::InputArchive& archive) override;
   std::vector<float> parameter_snapshot() const override;
+  void join(distributed::Group& group) override;
 
  private:
   // obs [B, T, N, O] -> [B*N, T, O (+N)]; state [B, T, S] -> [B*N, T, S (+N)]
@@ -58,6 +59,7 @@ class Mappo final : public Algorithm {
   std::vector<float> act_inputs_;
   std::vector<double> probs_;  // scratch of act()
   int64_t updates_ = 0;
+  distributed::Group* group_ = nullptr;  // data parallel (join); null: one process
 };
 
 }  // namespace utopia::algos

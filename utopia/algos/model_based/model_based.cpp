@@ -12,11 +12,14 @@
 
 #include "modules/agent_id.h"
 #include "utopia/algos/action_sampling.h"
+#include "utopia/algos/data_parallel.h"
 #include "utopia/algos/model_based/sequence_chunks.h"
 #include "utopia/algos/ppo/gae.h"
 #include "utopia/algos/ppo/masks.h"
 #include "utopia/algos/ppo/ppo_update.h"
 #include "utopia/algos/serialize.h"
+#include "utopia/distributed/gradient_average.h"
+#include "utopia/distributed/group.h"
 
 namespace utopia::algos {
 
@@ -148,7 +151,7 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
 void ModelBased::observe(const data::EpisodeBatch& batch) {
   if (batch.n_episodes != act_envs_)
     throw std::logic_error("ModelBased::observe: the batch does not match the envs acted in");
-  const std::vector<int64_t> slots = replay_.insert(batch, act_context_.data());
+  const std::vector<int64_t> slots = replay_.insert(batch, act_context_.data(), group_);
   new_slots_.insert(new_slots_.end(), slots.begin(), slots.end());
   std::vector<int64_t> valid_rows;
   for (int64_t i = 0; i < batch.n_episodes; ++i)
@@ -156,7 +159,8 @@ void ModelBased::observe(const data::EpisodeBatch& batch) {
       valid_rows.push_back(i * (limit_ + 1) + t);
   auto obs = blob(batch.obs.data(), {batch.n_episodes * (limit_ + 1), n_agents_, obs_dim_},
                   torch::kFloat32);
-  purifier_->normalizer()->update(obs.index_select(0, torch::tensor(valid_rows, torch::kInt64)));
+  purifier_->normalizer()->update(obs.index_select(0, torch::tensor(valid_rows, torch::kInt64)),
+                                  group_);
 }
 
 ModelBased::Sample ModelBased::sample_batch(const std::vector<int64_t>& slots) {
@@ -223,7 +227,8 @@ WorldModelBatch ModelBased::world_model_batch(const Sample& s, const torch::Tens
 
 torch::Tensor ModelBased::at_most_batch_rows(const torch::Tensor& rows) {
   // diffusion.batch_rows observation rows = batch_rows / N steps of all agents.
-  const int64_t limit = std::max<int64_t>(1, options_.diffusion.batch_rows / n_agents_);
+  const int64_t limit = std::max<int64_t>(
+      1, rank_share(options_.diffusion.batch_rows, group_) / n_agents_);
   if (rows.size(0) <= limit) return rows;
   return rows.index_select(
       0, torch::randperm(rows.size(0), generator_, torch::kInt64).slice(0, 0, limit));
@@ -260,7 +265,8 @@ MetricRow ModelBased::evaluate_new_episodes(const std::vector<int64_t>& new_slot
     // The horizon's own measurement draws from the training generator, as it always has.
     s_hat = purify_valid(s, generator_);
     const WorldModelBatch batch = world_model_batch(s, s_hat);
-    const double error = world_model_->one_step_error(batch, generator_);
+    double error = world_model_->one_step_error(batch, generator_);
+    if (group_) error = group_->sum(error) / group_->size();  // one horizon for all ranks
     const double k = options_.world_model.eval_error_ema;
     error_ema_ = error_ema_ < 0 ? error : k * error_ema_ + (1 - k) * error;
     m["world_model/heldout_error"] = error_ema_;
@@ -289,7 +295,8 @@ MetricRow ModelBased::split_metrics() const {
 
 MetricRow ModelBased::model_update(ImaginationStart& starts) {
   MetricRow m;
-  Sample s = sample_batch(replay_.sample_slots(options_.world_model.batch_size, rng_));
+  Sample s = sample_batch(
+      replay_.sample_slots(rank_share(options_.world_model.batch_size, group_), rng_));
   s.real_return =
       truncated_returns(s.data.reward * s.data.filled, options_.behaviour.ppo.gamma, horizon());
   cut_to_chunks(s);
@@ -309,6 +316,8 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
   WorldModelPass pass = world_model_->pass(world_model_batch(s, s_hat), generator_);
   world_model_optimizer_->zero_grad();
   pass.loss.backward();
+  distributed::average_gradients(group_, world_model_->parameters(),
+                                 pass.valid.sum().item<double>());
   m["world_model/grad_norm"] =
       torch::nn::utils::clip_grad_norm_(world_model_->parameters(), options_.world_model.grad_clip);
   world_model_optimizer_->step();
@@ -322,7 +331,7 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
     // Imagination starts: non-terminal posterior states, drawn with replacement.
     auto candidates = (pass.valid * pass.cont_target).flatten().nonzero().squeeze(1);
     auto pick = candidates.index_select(
-        0, torch::randint(0, candidates.size(0), {options_.behaviour.starts}, generator_,
+        0, torch::randint(0, candidates.size(0), {rank_share(options_.behaviour.starts, group_)}, generator_,
                           torch::kInt64));
     starts.deter = pass.sequence.deter.flatten(0, 1).index_select(0, pick);
     starts.stoch = pass.sequence.stoch.flatten(0, 1).index_select(0, pick);
@@ -351,7 +360,7 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
     advantages =
         gae_advantages(ib.reward, ib.terminated, ib.alive, values, b.ppo.gamma, b.ppo.gae_lambda);
     returns = advantages + values.slice(1, 0, horizon_now);
-    value_norm_->update(returns, ib.alive);
+    value_norm_->update(returns, ib.alive, group_);
     m["imagination/return"] = (returns.select(1, 0)).mean().item<double>();
     m["imagination/length"] = ib.alive.sum(1).mean().item<double>();
     m["imagination/reward"] =
@@ -364,7 +373,7 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
     m["diagnostics/real_return"] = starts.real_return.mean().item<double>();
     returns = value_norm_->normalize(returns);
     old_values = raw.slice(1, 0, horizon_now);
-    advantages = masked_normalize(advantages, ib.alive);
+    advantages = masked_normalize(advantages, ib.alive, group_);
     policy_mask = active_agent_mask(ib.unavailable.logical_not()) * ib.alive.unsqueeze(2);
   }
   m["imagination/horizon"] = static_cast<double>(horizon_now);
@@ -382,7 +391,9 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
   data.old_values = old_values;
   data.returns = returns;
   data.value_mask = ib.alive;
-  const int64_t s = ib.actions.size(0), groups = ppo ? std::min(b.ppo.num_mini_batch, s) : 1;
+  // Every rank takes the same number of steps (each is a collective).
+  const int64_t s = ib.actions.size(0);
+  const int64_t groups = ppo ? std::min(b.ppo.num_mini_batch, group_ ? group_->min(s) : s) : 1;
   // Each epoch a permutation of the starts, cut into `groups` contiguous mini-batches.
   auto mini_batches = [&](int64_t /*epoch*/) {
     auto order = torch::randperm(s, generator_, torch::kInt64);
@@ -396,6 +407,7 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
   update_options.loss = ppo_loss_options(b.ppo);
   if (!ppo) update_options.loss.clip = update_options.loss.value_clip = 1e9;
   update_options.step = ppo_step_options(b.ppo);
+  update_options.step.group = group_;
   auto policy_log_probs = [&] {
     torch::NoGradGuard no_grad;
     return masked_log_softmax(std::get<0>(actor_->forward(ib.actor_inputs, torch::Tensor())),
@@ -562,6 +574,14 @@ std::vector<std::pair<std::string, double*>> ModelBased::reals() const {
   return {{"model_credit", &self->model_credit_},
           {"behaviour_credit", &self->behaviour_credit_},
           {"error_ema", &self->error_ema_}};
+}
+
+void ModelBased::join(distributed::Group& group) {
+  group_ = &group;
+  purifier_->join(group);
+  std::vector<const torch::nn::Module*> modules;
+  for (const auto& [name, module] : all_modules()) modules.push_back(module);
+  take_first_rank_state(group, modules);
 }
 
 std::vector<float> ModelBased::parameter_snapshot() const {

@@ -49,6 +49,7 @@ class ModelBased final : public Algorithm {
   void save(torch::serialize::OutputArchive& archive) const override;
   void load(torch::serialize::InputArchive& archive) override;
   std::vector<float> parameter_snapshot() const override;
+  void join(distributed::Group& group) override;
 
   // For inspect-filter and tests.
   Purifier& purifier() { return *purifier_; }
@@ -124,6 +125,7 @@ class ModelBased final : public Algorithm {
   int64_t act_step_ = 0;
   int act_envs_ = 0;
   std::vector<double> probs_;
+  distributed::Group* group_ = nullptr;  // data parallel (join); null: one process
 };
 
 }  // namespace utopia::algos

@@ -5,6 +5,8 @@
 
 #include <torch/torch.h>
 
+#include "utopia/distributed/group.h"
+
 namespace utopia::algos {
 
 ModelReplay::ModelReplay(data::EpisodeShape shape, int64_t capacity, int64_t context_dim,
@@ -17,7 +19,13 @@ ModelReplay::ModelReplay(data::EpisodeShape shape, int64_t capacity, int64_t con
       returns_cache_(torch::zeros({0, shape.max_steps})) {}
 
 std::vector<int64_t> ModelReplay::insert(const data::EpisodeBatch& batch,
-                                         const float* acted_context) {
+                                         const float* acted_context, distributed::Group* group) {
+  // One process adds to the running sums step by step (as it always has); ranks add up
+  // their batch first and then add the group's total.
+  double local[3] = {0, 0, 0};
+  double& reward_sum_sq = group ? local[0] : reward_sum_sq_;
+  double& return_sum_sq = group ? local[1] : return_sum_sq_;
+  double& reward_count = group ? local[2] : reward_count_;
   const std::vector<int64_t> slots = episodes_.insert(batch);
   const int64_t capacity = episodes_.capacity(), rows_needed = episodes_.size();
   if (context_cache_.size(0) < rows_needed) {
@@ -43,11 +51,18 @@ std::vector<int64_t> ModelReplay::insert(const data::EpisodeBatch& batch,
       const double r = batch.reward[static_cast<size_t>(i * limit_ + t)];
       running = r + return_gamma_ * running;
       g[static_cast<size_t>(t)] = static_cast<float>(running);
-      reward_sum_sq_ += r * r;
-      return_sum_sq_ += running * running;
+      reward_sum_sq += r * r;
+      return_sum_sq += running * running;
     }
-    reward_count_ += static_cast<double>(length);
+    reward_count += static_cast<double>(length);
     returns_cache_[slot].copy_(torch::tensor(g));
+  }
+  if (group) {
+    std::vector<torch::Tensor> sums = {torch::tensor({local[0], local[1], local[2]}, torch::kFloat64)};
+    group->allreduce_sum(sums);
+    reward_sum_sq_ += sums[0][0].item<double>();
+    return_sum_sq_ += sums[0][1].item<double>();
+    reward_count_ += sums[0][2].item<double>();
   }
   return slots;
 }

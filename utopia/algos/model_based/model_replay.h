@@ -15,6 +15,10 @@
 
 #include "utopia/data/episode_buffer.h"
 
+namespace utopia::distributed {
+class Group;
+}
+
 namespace utopia::algos {
 
 class ModelReplay {
@@ -24,8 +28,10 @@ class ModelReplay {
 
   // Stores the batch's episodes with the model states they were acted on
   // ([E, T+1, context_dim] floats; ignored when context_dim is 0). Returns the slots
-  // written, in batch order.
-  std::vector<int64_t> insert(const data::EpisodeBatch& batch, const float* acted_context);
+  // written, in batch order. With a group, the running moments take in the episodes of
+  // all its ranks (each keeps its own episodes).
+  std::vector<int64_t> insert(const data::EpisodeBatch& batch, const float* acted_context,
+                              distributed::Group* group = nullptr);
 
   int64_t size() const { return episodes_.size(); }
   // Up to `count` distinct slots, uniformly (all of them, in order, when there are fewer).

@@ -7,6 +7,8 @@
 
 #include "modules/agent_id.h"
 #include "modules/guided_sampling.h"
+#include "utopia/distributed/gradient_average.h"
+#include "utopia/distributed/group.h"
 
 namespace utopia::algos {
 
@@ -21,12 +23,15 @@ ObsNormalizerImpl::ObsNormalizerImpl(int64_t n_agents, int64_t obs_dim,
   sum_sq_ = register_buffer("sum_sq", torch::zeros({types, obs_dim}, torch::kFloat64));
 }
 
-void ObsNormalizerImpl::update(const torch::Tensor& obs) {
+void ObsNormalizerImpl::update(const torch::Tensor& obs, distributed::Group* group) {
   auto x = obs.to(torch::kFloat64);  // [R, N, O]
-  count_.index_add_(0, agent_type_,
-                    torch::full({x.size(1), 1}, static_cast<double>(x.size(0)), torch::kFloat64));
-  sum_.index_add_(0, agent_type_, x.sum(0));
-  sum_sq_.index_add_(0, agent_type_, x.pow(2).sum(0));
+  std::vector<torch::Tensor> add = {
+      torch::full({x.size(1), 1}, static_cast<double>(x.size(0)), torch::kFloat64), x.sum(0),
+      x.pow(2).sum(0)};
+  if (group) group->allreduce_sum(add);
+  count_.index_add_(0, agent_type_, add[0]);
+  sum_.index_add_(0, agent_type_, add[1]);
+  sum_sq_.index_add_(0, agent_type_, add[2]);
 }
 
 torch::Tensor ObsNormalizerImpl::normalize(const torch::Tensor& obs) const {
@@ -99,6 +104,8 @@ MetricRow VaePurifier::train_step(const torch::Tensor& x0, const torch::Tensor& 
   auto loss = recon + options_.vae_beta * kl;
   optimizer_->zero_grad();
   loss.backward();
+  distributed::average_gradients(group_, encoder_->parameters(), static_cast<double>(rows.size(0)));
+  distributed::average_gradients(group_, decoder_->parameters(), static_cast<double>(rows.size(0)));
   optimizer_->step();
   return {{"diffusion/loss", loss.item<double>()}};
 }
@@ -171,6 +178,7 @@ MetricRow DiffusionPurifier::train_step(const torch::Tensor& x0, const torch::Te
   auto loss = (predicted - eps).pow(2).sum(1).mean();
   denoiser_optimizer_->zero_grad();
   loss.backward();
+  distributed::average_gradients(group_, denoiser_->parameters(), static_cast<double>(r * n));
   denoiser_optimizer_->step();
   return {{"diffusion/loss", loss.item<double>()}};
 }
@@ -217,6 +225,11 @@ MetricRow GuidedDiffusionPurifier::train_step(const torch::Tensor& x0, const tor
   losses.split.backward();
   predictor_optimizer_->zero_grad();  // the split loss must not train the predictors
   losses.predictors.backward();
+  if (group_) {
+    const double rows = guidance.mask.sum().item<double>();
+    distributed::average_gradients(group_, guidance_->split_parameters(), rows);
+    distributed::average_gradients(group_, guidance_->predictor_parameters(), rows);
+  }
   split_optimizer_->step();
   predictor_optimizer_->step();
   m["guidance/transition_loss"] = losses.transition;

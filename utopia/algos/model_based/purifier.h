@@ -24,14 +24,18 @@
 #include "utopia/algos/model_based/model_based_options.h"
 #include "utopia/core/metrics.h"
 
+namespace utopia::distributed {
+class Group;
+}
+
 namespace utopia::algos {
 
 // Running per-feature mean and variance of observations, pooled over agents of a type.
 class ObsNormalizerImpl : public torch::nn::Module {
  public:
   ObsNormalizerImpl(int64_t n_agents, int64_t obs_dim, std::vector<int64_t> agent_type);
-  // obs [R, N, O] of real rows.
-  void update(const torch::Tensor& obs);
+  // obs [R, N, O] of real rows; with a group, those of all its ranks.
+  void update(const torch::Tensor& obs, distributed::Group* group = nullptr);
   // [..., N, O] -> same shape, (o - mean) / max(std, 0.01).
   torch::Tensor normalize(const torch::Tensor& obs) const;
 
@@ -77,9 +81,12 @@ class Purifier {
   // Modules and optimisers by name, for checkpoints and digests.
   virtual std::vector<std::pair<std::string, torch::nn::Module*>> modules();
   virtual std::vector<std::pair<std::string, torch::optim::Optimizer*>> optimizers() { return {}; }
+  // Data parallel: train_step() averages each gradient over the group's ranks.
+  void join(distributed::Group& group) { group_ = &group; }
 
  protected:
   ModelBasedOptions options_;
+  distributed::Group* group_ = nullptr;
   PurifierShape shape_;
   ObsNormalizer normalizer_{nullptr};
 };

@@ -2,6 +2,8 @@
 
 #include <torch/torch.h>
 
+#include "utopia/distributed/group.h"
+
 namespace utopia::algos {
 
 torch::Tensor active_agent_mask(const torch::Tensor& avail) {
@@ -14,10 +16,23 @@ torch::Tensor masked_log_softmax(const torch::Tensor& logits, const torch::Tenso
   return torch::log_softmax(logits.masked_fill(unavailable, kMaskedLogit), -1);
 }
 
-torch::Tensor masked_normalize(const torch::Tensor& x, const torch::Tensor& mask) {
-  auto count = mask.sum().clamp_min(1.0);
-  auto mean = (x * mask).sum() / count;
-  auto var = ((x - mean) * mask).pow(2).sum() / count;
+torch::Tensor masked_normalize(const torch::Tensor& x, const torch::Tensor& mask,
+                               distributed::Group* group) {
+  if (group == nullptr) {
+    auto count = mask.sum().clamp_min(1.0);
+    auto mean = (x * mask).sum() / count;
+    auto var = ((x - mean) * mask).pow(2).sum() / count;
+    return (x - mean) / (var.sqrt() + 1e-5);
+  }
+  // The same two passes over the union of the ranks' elements, in float64 for the sums.
+  std::vector<torch::Tensor> sums = {
+      torch::stack({(x * mask).sum(), mask.sum()}).to(torch::kFloat64)};
+  group->allreduce_sum(sums);
+  auto count = sums[0][1].clamp_min(1.0);
+  auto mean = (sums[0][0] / count).to(x.scalar_type());
+  std::vector<torch::Tensor> squares = {((x - mean) * mask).pow(2).sum().to(torch::kFloat64)};
+  group->allreduce_sum(squares);
+  auto var = (squares[0] / count).to(x.scalar_type());
   return (x - mean) / (var.sqrt() + 1e-5);
 }
 

@@ -4,6 +4,10 @@
 
 #include <torch/types.h>
 
+namespace utopia::distributed {
+class Group;
+}
+
 namespace utopia::algos {
 
 // The logit given to unavailable actions before a softmax (exp underflows to 0).
@@ -17,7 +21,9 @@ torch::Tensor active_agent_mask(const torch::Tensor& avail);
 torch::Tensor masked_log_softmax(const torch::Tensor& logits, const torch::Tensor& unavailable);
 
 // (x - mean) / (std + 1e-5), mean and std over the elements where mask is 1 (PPO's
-// advantage normalisation over active agent-steps).
-torch::Tensor masked_normalize(const torch::Tensor& x, const torch::Tensor& mask);
+// advantage normalisation over active agent-steps). With a group, mean and std are those
+// of all its ranks' elements together.
+torch::Tensor masked_normalize(const torch::Tensor& x, const torch::Tensor& mask,
+                               distributed::Group* group = nullptr);
 
 }  // namespace utopia::algos

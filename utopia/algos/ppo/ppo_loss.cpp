@@ -2,6 +2,8 @@
 
 #include <torch/torch.h>
 
+#include "utopia/distributed/gradient_average.h"
+
 namespace utopia::algos {
 
 namespace {
@@ -28,6 +30,8 @@ PpoLosses ppo_losses(const PpoLossInput& in, const PpoLossOptions& o) {
   auto value_loss = torch::max(huber(in.returns - in.values, o.huber_delta),
                                huber(in.returns - clipped, o.huber_delta));
   out.value = masked_mean(value_loss, in.value_mask);
+  out.policy_count = in.policy_mask.sum();
+  out.value_count = in.value_mask.sum();
   {
     torch::NoGradGuard no_grad;
     out.approx_kl = masked_mean((ratio - 1) - log_ratio, in.policy_mask).item<double>();
@@ -42,10 +46,12 @@ void ppo_step(const PpoLosses& losses, torch::nn::Module& actor, torch::optim::O
               const PpoStepOptions& o, MetricRow& sums) {
   actor_opt.zero_grad();
   (losses.policy - o.entropy_coef * losses.entropy).backward();
+  if (o.group) distributed::average_gradients(o.group, actor.parameters(), losses.policy_count.item<double>());
   const double actor_norm = torch::nn::utils::clip_grad_norm_(actor.parameters(), o.grad_clip);
   actor_opt.step();
   critic_opt.zero_grad();
   (o.value_coef * losses.value).backward();
+  if (o.group) distributed::average_gradients(o.group, critic.parameters(), losses.value_count.item<double>());
   const double critic_norm = torch::nn::utils::clip_grad_norm_(critic.parameters(), o.grad_clip);
   critic_opt.step();
   sums["losses/policy_loss"] += losses.policy.item<double>();

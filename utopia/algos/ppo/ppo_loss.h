@@ -15,6 +15,10 @@ namespace torch::optim {
 class Optimizer;
 }
 
+namespace utopia::distributed {
+class Group;
+}
+
 namespace utopia::algos {
 
 struct PpoLossInput {
@@ -30,6 +34,7 @@ struct PpoLossOptions {
 
 struct PpoLosses {
   torch::Tensor policy, value, entropy;  // differentiable
+  torch::Tensor policy_count, value_count;  // active samples the means ran over
   double approx_kl = 0, clipfrac = 0;
 };
 
@@ -42,6 +47,9 @@ struct PpoStepOptions {
   double entropy_coef = 0.01;
   double value_coef = 1.0;
   double grad_clip = 10.0;  // L2 norm, per network
+  // Data parallel: gradients averaged over its ranks, weighted by their samples, so the
+  // step is the one on the union of the ranks' mini-batches. Null: one process.
+  distributed::Group* group = nullptr;
 };
 
 // One gradient step each for the actor (policy - entropy_coef * entropy) and the critic

@@ -27,6 +27,8 @@ class ScriptedPolicy : public Algorithm {
   void save(torch::serialize::OutputArchive& archive) const override;
   void load(torch::serialize::InputArchive& archive) override;
   std::vector<float> parameter_snapshot() const override { return {}; }
+  // Nothing to share: each rank acts with its own randomness.
+  void join(distributed::Group& /*group*/) override {}
 
  protected:
   ScriptedPolicy(const envs::EnvSpec& spec, uint64_t seed);

@@ -6,9 +6,11 @@
 #include <torch/torch.h>
 
 #include "modules/agent_id.h"
+#include "utopia/algos/data_parallel.h"
 #include "utopia/algos/serialize.h"
 #include "utopia/algos/value_based/td_lambda.h"
 #include "utopia/core/errors.h"
+#include "utopia/distributed/gradient_average.h"
 
 namespace utopia::algos {
 
@@ -168,6 +170,7 @@ MetricRow Qmix::update(const data::EpisodeTensors& b, int64_t env_steps) {
 
   optimizer_->zero_grad();
   loss.backward();
+  distributed::average_gradients(group_, parameters_, count.item<double>());
   double grad_norm = torch::nn::utils::clip_grad_norm_(parameters_, options_.grad_clip);
   optimizer_->step();
   ++updates_;
@@ -188,9 +191,12 @@ MetricRow Qmix::update(const data::EpisodeTensors& b, int64_t env_steps) {
 
 std::vector<MetricRow> Qmix::train(int64_t env_steps, int64_t episodes) {
   std::vector<MetricRow> rows;
-  if (!buffer_.can_sample(options_.batch_size)) return rows;
+  // Data parallel: each rank samples its share of the batch from its own replay (all
+  // ranks fill theirs at the same pace, so they become ready together).
+  const int64_t batch_size = rank_share(options_.batch_size, group_);
+  if (!buffer_.can_sample(batch_size)) return rows;
   for (int64_t i = 0; i < options_.updates_per_batch; ++i)
-    rows.push_back(update(buffer_.sample(options_.batch_size, rng_), env_steps));
+    rows.push_back(update(buffer_.sample(batch_size, rng_), env_steps));
   if (options_.target_tau <= 0 &&
       episodes - last_target_update_episode_ >= options_.target_update_interval) {
     blend_parameters(*agent_, *target_agent_, 1.0);
@@ -238,6 +244,13 @@ void Qmix::load(torch::serialize::InputArchive& archive) {
   archive.read("last_target_update_episode", last_target);
   updates_ = updates.item<int64_t>();
   last_target_update_episode_ = last_target.item<int64_t>();
+}
+
+void Qmix::join(distributed::Group& group) {
+  group_ = &group;
+  take_first_rank_state(group, {agent_.get(), target_agent_.get(),
+                                mixer_ ? mixer_.get() : nullptr,
+                                target_mixer_ ? target_mixer_.get() : nullptr});
 }
 
 std::vector<float> Qmix::parameter_snapshot() const {

@@ -31,6 +31,7 @@ class Qmix final : public Algorithm {
   void save(torch::serialize::OutputArchive& archive) const override;
   void load(torch::serialize::InputArchive& archive) override;
   std::vector<float> parameter_snapshot() const override;
+  void join(distributed::Group& group) override;
 
   const QmixOptions& options() const { return options_; }
 
@@ -58,6 +59,7 @@ class Qmix final : public Algorithm {
   std::vector<float> act_inputs_;
 
   int64_t updates_ = 0;
+  distributed::Group* group_ = nullptr;  // data parallel (join); null: one process
   int64_t last_target_update_episode_ = 0;
 };
 

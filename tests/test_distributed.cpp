@@ -1,0 +1,221 @@
+// The data-parallel layer on c10d: each test runs W ranks as threads of this process,
+// each with its own TCPStore client and ProcessGroupGloo over 127.0.0.1.
+#include <atomic>
+#include <exception>
+#include <functional>
+#include <mutex>
+#include <thread>
+
+#include <catch2/catch.hpp>
+#include <torch/torch.h>
+
+#include "utopia/algos/algorithm.h"
+#include "utopia/algos/ppo/masks.h"
+#include "utopia/distributed/gradient_average.h"
+#include "utopia/distributed/group.h"
+#include "utopia/distributed/local_launch.h"
+#include "utopia/runner/episode_runner.h"
+#include "utopia/runner/experiment.h"
+
+using namespace utopia;
+using distributed::Group;
+
+namespace {
+
+// Runs fn(group) on `world` ranks at once; rethrows the first rank's exception.
+void on_ranks(int world, const std::function<void(Group&)>& fn, double timeout_seconds = 60) {
+  const int port = distributed::free_local_port();
+  std::vector<std::thread> threads;
+  std::exception_ptr first;
+  std::mutex m;
+  for (int r = 0; r < world; ++r)
+    threads.emplace_back([&, r] {
+      try {
+        distributed::WorldInfo w;
+        w.rank = r;
+        w.size = world;
+        w.local_rank = r;
+        w.master_port = port;
+        distributed::GroupOptions o;
+        o.timeout = std::chrono::milliseconds(static_cast<int64_t>(timeout_seconds * 1000));
+        Group group(w, o);
+        fn(group);
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(m);
+        if (!first) first = std::current_exception();
+      }
+    });
+  for (auto& t : threads) t.join();
+  if (first) std::rethrow_exception(first);
+}
+
+data::EpisodeBatch episodes_of(const data::EpisodeBatch& b, int from, int count) {
+  data::EpisodeBatch out;
+  out.resize(b.shape, count);
+  const auto copy = [&](const auto& src, auto& dst) {
+    const size_t per = src.size() / static_cast<size_t>(b.n_episodes);
+    std::copy_n(src.begin() + static_cast<std::ptrdiff_t>(per * static_cast<size_t>(from)),
+                per * static_cast<size_t>(count), dst.begin());
+  };
+  copy(b.obs, out.obs);
+  copy(b.state, out.state);
+  copy(b.avail, out.avail);
+  copy(b.actions, out.actions);
+  copy(b.reward, out.reward);
+  copy(b.terminated, out.terminated);
+  copy(b.filled, out.filled);
+  copy(b.length, out.length);
+  return out;
+}
+
+// `episodes` mmdp episodes of uniform random play (k = 2 distractors), seed 5.
+data::EpisodeBatch random_episodes(const runner::Experiment& x, int episodes) {
+  auto random = runner::parse_experiment(
+      {{"env", x.config["env"]}, {"algo", {{"name", "random"}}}}, "random");
+  auto policy = random.make_algorithm(x.make_env()->spec(), 5);
+  runner::EpisodeRunner runner(x.make_env, episodes, 5);
+  data::EpisodeBatch batch;
+  runner.run(*policy, 0, true, &batch);
+  return batch;
+}
+
+// Trains one algorithm on all `episodes` and a 2-rank group on halves of them (rank r
+// gets the r-th half); returns the largest parameter difference after `train` calls.
+double two_ranks_against_one(const runner::Experiment& x, const data::EpisodeBatch& episodes,
+                             int train_calls) {
+  const auto spec = x.make_env()->spec();
+  auto make = [&] {
+    torch::manual_seed(3);  // the same initial parameters for every copy
+    return x.make_algorithm(spec, 7);
+  };
+  auto one = make();
+  std::vector<std::unique_ptr<algos::Algorithm>> ranks;
+  ranks.push_back(make());
+  ranks.push_back(make());
+  const int half = episodes.n_episodes / 2;
+  one->observe(episodes);
+  for (int k = 0; k < train_calls; ++k) one->train(1000, episodes.n_episodes);
+  on_ranks(2, [&](Group& group) {
+    auto& algorithm = *ranks[static_cast<size_t>(group.rank())];
+    algorithm.join(group);
+    algorithm.observe(episodes_of(episodes, group.rank() * half, half));
+    for (int k = 0; k < train_calls; ++k) algorithm.train(1000, episodes.n_episodes);
+  });
+  const auto a = one->parameter_snapshot(), b0 = ranks[0]->parameter_snapshot(),
+             b1 = ranks[1]->parameter_snapshot();
+  REQUIRE(a.size() == b0.size());
+  REQUIRE(b0 == b1);  // the ranks agree to the bit
+  double worst = 0;
+  for (size_t i = 0; i < a.size(); ++i) worst = std::max(worst, std::abs(double(a[i]) - b0[i]));
+  return worst;
+}
+
+}  // namespace
+
+TEST_CASE("a group sums, gathers, broadcasts and agrees on min and max", "[distributed]") {
+  on_ranks(3, [](Group& g) {
+    std::vector<torch::Tensor> t = {torch::tensor({1.0f, 2.0f}) * (g.rank() + 1),
+                                    torch::tensor({int64_t{10}})};
+    g.allreduce_sum(t);
+    CHECK(t[0][0].item<float>() == 6.0f);  // 1 + 2 + 3
+    CHECK(t[0][1].item<float>() == 12.0f);
+    CHECK(t[1].item<int64_t>() == 30);
+    CHECK(g.sum(0.5) == 1.5);
+    CHECK(g.min(int64_t{4} - g.rank()) == 2);
+    CHECK(g.max(int64_t{4} - g.rank()) == 4);
+    const auto all = g.allgather("rank" + std::to_string(g.rank()));
+    CHECK(all == std::vector<std::string>{"rank0", "rank1", "rank2"});
+    CHECK(g.members().size() == 3);
+    std::vector<torch::Tensor> b = {torch::full({2}, double(g.rank() + 7), torch::kFloat64)};
+    g.broadcast(b, 0);
+    CHECK(b[0][1].item<double>() == 7.0);
+    g.barrier();
+  });
+}
+
+TEST_CASE("gradients are averaged with each rank's sample count as its weight", "[distributed]") {
+  on_ranks(2, [](Group& g) {
+    auto w = torch::zeros({2}, torch::requires_grad());
+    auto unused = torch::zeros({1}, torch::requires_grad());  // no gradient on either rank
+    // rank 0: gradient (1, 2) over 1 sample; rank 1: (5, 6) over 3 samples.
+    auto target = g.rank() == 0 ? torch::tensor({1.0f, 2.0f}) : torch::tensor({5.0f, 6.0f});
+    (w * target).sum().backward();
+    distributed::average_gradients(&g, {w, unused}, g.rank() == 0 ? 1.0 : 3.0);
+    // (1 * (1, 2) + 3 * (5, 6)) / 4 = (4, 5)
+    CHECK(w.grad()[0].item<float>() == 4.0f);
+    CHECK(w.grad()[1].item<float>() == 5.0f);
+    CHECK(unused.grad()[0].item<float>() == 0.0f);
+  });
+}
+
+TEST_CASE("gradients larger than a bucket arrive whole", "[distributed]") {
+  on_ranks(2, [](Group& g) {
+    const int64_t n = distributed::kBucketFloats + 5;
+    std::vector<torch::Tensor> params = {torch::zeros({n}, torch::requires_grad()),
+                                         torch::zeros({7}, torch::requires_grad())};
+    (params[0].sum() * (g.rank() + 1) + params[1].sum() * 10 * (g.rank() + 1)).backward();
+    distributed::average_gradients(&g, params);
+    CHECK(params[0].grad().min().item<float>() == 1.5f);  // (1 + 2) / 2
+    CHECK(params[0].grad().max().item<float>() == 1.5f);
+    CHECK(params[1].grad()[6].item<float>() == 15.0f);
+  });
+}
+
+TEST_CASE("advantages normalised over ranks equal those of one process", "[distributed]") {
+  torch::manual_seed(1);
+  auto x = torch::randn({6, 5});
+  auto mask = (torch::rand({6, 5}) > 0.3).to(torch::kFloat32);
+  auto whole = algos::masked_normalize(x, mask);
+  on_ranks(2, [&](Group& g) {
+    auto mine = algos::masked_normalize(x.slice(0, 3 * g.rank(), 3 * g.rank() + 3),
+                                        mask.slice(0, 3 * g.rank(), 3 * g.rank() + 3), &g);
+    CHECK(torch::allclose(mine, whole.slice(0, 3 * g.rank(), 3 * g.rank() + 3), 1e-5, 1e-6));
+  });
+}
+
+// The tolerance: one process sums a batch's losses in one order, two ranks in two halves
+// and then across ranks; float32 rounding differs by ~1e-7 relative per sum, and Adam
+// turns a gradient's relative error into a step's, so after a few steps of lr 5e-4 the
+// parameters differ by ~1e-7..1e-6. 1e-5 would still catch a wrong weight (a plain mean
+// of unequal halves moves them by ~1e-4 and more).
+TEST_CASE("QMIX on 2 ranks takes the steps one process takes on the same global batch",
+          "[distributed]") {
+  auto x = runner::parse_experiment(
+      {{"env", {{"name", "mmdp"}, {"wrappers", {{{"name", "distractors"}, {"k", 2}}}}}},
+       {"algo",
+        {{"name", "qmix"}, {"batch_size", 8}, {"updates_per_batch", 3}, {"rnn_hidden", 16}}}},
+      "qmix");
+  const auto episodes = random_episodes(x, 8);
+  CHECK(two_ranks_against_one(x, episodes, 2) < 1e-5);
+}
+
+TEST_CASE("MAPPO on 2 ranks takes the steps one process takes on the same global batch",
+          "[distributed]") {
+  auto x = runner::parse_experiment(
+      {{"env", {{"name", "mmdp"}, {"wrappers", {{{"name", "distractors"}, {"k", 2}}}}}},
+       {"algo", {{"name", "mappo"}, {"num_mini_batch", 1}, {"ppo_epochs", 3}, {"hidden", 16}}}},
+      "mappo");
+  const auto episodes = random_episodes(x, 8);
+  CHECK(two_ranks_against_one(x, episodes, 2) < 1e-5);
+}
+
+TEST_CASE("a rank that leaves makes the other's collective fail, naming it", "[distributed]") {
+  std::atomic<bool> failed{false};
+  std::string message;
+  on_ranks(
+      2,
+      [&](Group& g) {
+        g.barrier();
+        if (g.rank() == 1) return;  // leaves: its Gloo pairs close with it
+        try {
+          g.barrier();
+        } catch (const distributed::DistributedError& e) {
+          failed = true;
+          message = e.what();
+        }
+      },
+      10);
+  REQUIRE(failed);
+  CHECK_THAT(message, Catch::Contains("rank 0 of 2: a barrier failed"));
+  CHECK_THAT(message, Catch::Contains("Stopped answering: rank 1 on"));
+}
