@@ -38,8 +38,8 @@ grep -q "eval end step" "$dir/whole.txt" || fail "rank 0 printed no results"
 last=$(ls "$dir"/whole/checkpoints/ckpt-*.utck | grep -v rank | sort | tail -n 1)
 shard="${last%.utck}.rank1.utck"
 [ -f "$shard" ] || fail "no shard of rank 1 beside $last"
-d0=$("$utopia" digest "$dir/whole" --checkpoint "$last" | tail -n 1)
-d1=$("$utopia" digest "$dir/whole" --checkpoint "$shard" | tail -n 1)
+d0=$("$utopia" digest "$dir/whole" --checkpoint "$last" | grep fnv1a64)
+d1=$("$utopia" digest "$dir/whole" --checkpoint "$shard" | grep fnv1a64)
 [ "$d0" = "$d1" ] || fail "rank 0 and rank 1 hold different parameters: $d0 / $d1"
 for f in "$dir"/whole/checkpoints/ckpt-*.rank1.utck; do
   [ -f "${f%.rank1.utck}.utck" ] || fail "the shard $f has no checkpoint of rank 0"
@@ -71,8 +71,12 @@ for _ in $(seq 1 600); do
   ls "$dir"/killed/checkpoints/ckpt-*.rank1.utck > /dev/null 2>&1 && break
   sleep 0.1
 done
-rank1=$(pgrep -P "$launcher" | while read -r p; do
-  tr '\0' '\n' < "/proc/$p/environ" | grep -qx RANK=1 && echo "$p"; done)
+rank_pid() {  # the launcher's child with RANK=$2 in its environment
+  for p in $(pgrep -P "$1"); do
+    if tr '\0' '\n' < "/proc/$p/environ" | grep -qx "RANK=$2"; then echo "$p"; fi
+  done
+}
+rank1=$(rank_pid "$launcher" 1)
 [ -n "$rank1" ] || fail "rank 1 of the launcher $launcher was not found"
 kill -KILL "$rank1"
 start=$(date +%s)
@@ -92,7 +96,31 @@ for f in "$dir"/killed/checkpoints/ckpt-*.utck; do
   "$utopia" digest "$dir/killed" --checkpoint "$f" > /dev/null || fail "the checkpoint $f does not load"
 done
 
-# 5. Ranks started by hand (as torchrun would) with different configs: refused at start.
+# 5. Rank 1 stopped with SIGSTOP (a hang): rank 0 gives up after the timeout, naming it.
+"$utopia" run "$exp" "${small[@]}" --set train.episodes=100000 --nproc 2 --dist-timeout 4 \
+  --out "$dir/hung" > "$dir/hung.txt" 2>&1 &
+launcher=$!
+for _ in $(seq 1 600); do
+  [ -s "$dir/hung/metrics.jsonl" ] && break
+  sleep 0.1
+done
+rank1=$(rank_pid "$launcher" 1)
+rank0=$(rank_pid "$launcher" 0)
+[ -n "$rank0" ] && [ -n "$rank1" ] || fail "the ranks of the launcher $launcher were not found"
+kill -STOP "$rank1"
+start=$(date +%s)
+while kill -0 "$rank0" 2> /dev/null; do
+  [ $(( $(date +%s) - start )) -le 30 ] || { kill -KILL "$rank0" "$rank1"; fail "rank 0 still waits after 30 s"; }
+  sleep 0.2
+done
+kill -KILL "$rank1"
+set +e
+wait "$launcher"
+set -e
+grep -q "Stopped answering: rank 1 on" "$dir/hung.txt" ||
+  fail "rank 0's error does not name the hung rank 1: $(cat "$dir/hung.txt")"
+
+# 6. Ranks started by hand (as torchrun would) with different configs: refused at start.
 port=$(( 20000 + RANDOM % 20000 ))
 set +e
 RANK=0 WORLD_SIZE=2 MASTER_ADDR=127.0.0.1 MASTER_PORT=$port "$utopia" run "$exp" "${small[@]}" \
@@ -108,7 +136,7 @@ set -e
 grep -q "rank 1 does not run what rank 0 runs: its config differs at algo.behaviour.lr" \
   "$dir/mismatch0.txt" || fail "unexpected message: $(cat "$dir/mismatch0.txt")"
 
-# 6. QMIX and MAPPO on 2 ranks, checked every update.
+# 7. QMIX and MAPPO on 2 ranks, checked every update.
 for algo in mmdp_qmix mmdp_mappo; do
   "$utopia" run "$experiments/$algo.json" --set train.env_steps=600 --set train.num_envs=2 \
     --set eval.interval=300 --nproc 2 --check-every 1 --quiet --out "$dir/$algo" \
