@@ -63,6 +63,12 @@ add_test(NAME cli.distributed
                  ${CLI_WORK}/distributed)
 set_tests_properties(cli.run_eval_resume cli.sigterm_resume cli.hardening cli.signals cli.bench
                      cli.distributed PROPERTIES TIMEOUT 300)
+# utopia bench --launcher slurm on a one-node Slurm started for the test (root and
+# Debian's slurmctld, slurmd, slurm-client and munge; skipped without them).
+add_test(NAME cli.slurm
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_slurm.sh ${UTOPIA_BIN} ${PROJECT_SOURCE_DIR}
+                 ${CLI_WORK}/slurm)
+set_tests_properties(cli.slurm PROPERTIES TIMEOUT 400 SKIP_RETURN_CODE 77 LABELS slurm)
 
 # smacsim against its built-in AI, 40 greedy episodes each: SMAC's focus-fire heuristic
 # wins most battles on 3m and 8m and loses corridor; random loses.

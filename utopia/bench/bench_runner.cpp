@@ -21,6 +21,7 @@
 #include "utopia/bench/report.h"
 #include "utopia/bench/suite.h"
 #include "utopia/core/errors.h"
+#include "utopia/core/file_io.h"
 #include "utopia/core/progress.h"
 #include "utopia/core/stop_signal.h"
 #include "utopia/runner/checkpoint.h"
@@ -210,6 +211,162 @@ class SuiteProgress {
   Clock::time_point last_{};
 };
 
+// The command that runs (or resumes) a cell into its run directory.
+std::vector<std::string> cell_command(const Cell& c, const fs::path& run_dir, bool resume,
+                                      const std::string& utopia) {
+  std::vector<std::string> args = {utopia};
+  if (resume) {
+    args.insert(args.end(),
+                {"resume", run_dir.string(), "--quiet", "--env-steps", std::to_string(c.env_steps),
+                 "--episodes", std::to_string(c.episodes)});
+  } else {
+    fs::create_directories(run_dir.parent_path());
+    args.insert(args.end(), {"run", c.experiment, "--out", run_dir.string(), "--quiet", "--seed",
+                             std::to_string(c.seed)});
+    for (const auto& o : c.overrides) args.insert(args.end(), {"--set", o});
+  }
+  return args;
+}
+
+std::string shell_quoted(const std::string& s) {
+  std::string out = "'";
+  for (char ch : s) out += ch == '\'' ? std::string("'\\''") : std::string(1, ch);
+  return out + "'";
+}
+
+// Runs a command, returning its exit code and what it printed (stdout and stderr).
+std::pair<int, std::string> run_capturing(const std::vector<std::string>& args) {
+  int pipe_fds[2];
+  if (::pipe(pipe_fds) != 0) throw std::runtime_error(std::string("pipe(): ") + std::strerror(errno));
+  posix_spawn_file_actions_t files;
+  posix_spawn_file_actions_init(&files);
+  posix_spawn_file_actions_addopen(&files, STDIN_FILENO, "/dev/null", O_RDONLY, 0);
+  posix_spawn_file_actions_adddup2(&files, pipe_fds[1], STDOUT_FILENO);
+  posix_spawn_file_actions_adddup2(&files, pipe_fds[1], STDERR_FILENO);
+  posix_spawn_file_actions_addclose(&files, pipe_fds[0]);
+  std::vector<std::string> storage = args;
+  std::vector<char*> argv;
+  for (auto& a : storage) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  pid_t pid = -1;
+  const int error = posix_spawnp(&pid, argv[0], &files, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&files);
+  ::close(pipe_fds[1]);
+  if (error != 0) {
+    ::close(pipe_fds[0]);
+    throw std::runtime_error(fmt::format("cannot start {}: {} (is Slurm installed here?)", args[0],
+                                         std::strerror(error)));
+  }
+  std::string output;
+  char buffer[4096];
+  for (ssize_t n; (n = ::read(pipe_fds[0], buffer, sizeof(buffer))) != 0;) {
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) break;
+    output.append(buffer, static_cast<size_t>(n));
+  }
+  ::close(pipe_fds[0]);
+  int status = 0;
+  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status), output};
+}
+
+// A Slurm task's part of a suite: one cell, in the foreground, with the local rules.
+BenchResult run_one_cell(const BenchOptions& options, const Suite& suite, const fs::path& dir) {
+  BenchResult result;
+  result.dir = dir.string();
+  const fs::path record = dir / "suite.json";
+  if (!fs::exists(record))
+    throw UserError(fmt::format(
+        "--cell needs a suite directory that utopia bench prepared (--launcher slurm does): "
+        "\"{}\" has no suite.json.",
+        dir.string()));
+  check_compatible(runner::read_json_file(record.string()), suite, dir);
+  const int n = static_cast<int>(suite.cells.size());
+  if (options.cell >= n)
+    throw UserError(fmt::format("--cell {}: the suite has {} cells (0 to {}).", options.cell, n, n - 1));
+  const Cell& c = suite.cells[static_cast<size_t>(options.cell)];
+  const fs::path run_dir = dir / c.dir;
+  if (finished(c, run_dir)) {
+    result.done = 1;
+    return result;
+  }
+  const pid_t pid = spawn_cell(cell_command(c, run_dir, fs::exists(run_dir / "config.json"), options.utopia),
+                               dir / "logs" / (slug(c.id) + ".txt"));
+  bool passed_stop = false;
+  int status = 0;
+  for (;;) {
+    if (stop_requested() && !passed_stop) {  // Slurm's SIGTERM at the time limit or scancel
+      ::kill(pid, SIGTERM);
+      passed_stop = true;
+    }
+    if (::waitpid(pid, &status, WNOHANG) == pid) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  forget_child_group(pid);
+  result.cell_exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  result.stopped = passed_stop;
+  if (result.cell_exit_code == 0 && finished(c, run_dir))
+    result.done = 1;
+  else if (passed_stop)
+    result.left = 1;
+  else
+    result.failed = 1;
+  return result;
+}
+
+// Submits the cells not yet done as one Slurm job array; task i runs cell i (--cell).
+BenchResult submit_to_slurm(const BenchOptions& options, const Suite& suite, const fs::path& dir,
+                            const std::vector<bool>& done) {
+  BenchResult result;
+  result.dir = dir.string();
+  std::string indices;
+  for (size_t i = 0; i < done.size(); ++i) {
+    if (done[i]) {
+      ++result.done;
+      continue;
+    }
+    indices += (indices.empty() ? "" : ",") + std::to_string(i);
+    ++result.submitted;
+  }
+  if (result.submitted == 0) return result;
+  fs::create_directories(dir / "slurm");
+  const fs::path script = fs::absolute(dir / "slurm" / "cell.sh");
+  std::string line = "exec " + shell_quoted(options.utopia) + " bench " +
+                     shell_quoted(fs::absolute(options.suite).string()) + " --out " +
+                     shell_quoted(fs::absolute(dir).string()) + " --preset " +
+                     shell_quoted(options.preset);
+  for (const auto& set : options.sets) line += " --set " + shell_quoted(set);
+  line += " --cell \"$SLURM_ARRAY_TASK_ID\" --quiet\n";
+  write_file_atomically(script.string(),
+                  "#!/bin/sh\n# Written by utopia bench --launcher slurm: array task i runs cell i "
+                  "of the suite\n# (utopia bench SUITE --list orders them), with the local rules "
+                  "for finished and\n# resumed cells. Its log: logs/<cell>.txt.\n" +
+                      line);
+  fs::permissions(script, fs::perms::owner_all | fs::perms::group_read | fs::perms::others_read);
+  std::vector<std::string> args = {"sbatch",
+                                   "--parsable",
+                                   "--job-name=utopia-" + fs::path(options.suite).stem().string(),
+                                   "--array=" + indices,
+                                   "--ntasks=1",
+                                   "--cpus-per-task=1",
+                                   "--output=" + fs::absolute(dir / "logs").string() + "/slurm-%A_%a.txt"};
+  args.insert(args.end(), options.slurm_args.begin(), options.slurm_args.end());
+  args.push_back(script.string());
+  const auto [code, output] = run_capturing(args);
+  std::string text = output;
+  while (!text.empty() && (text.back() == '\n' || text.back() == '\r')) text.pop_back();
+  if (code != 0)
+    throw std::runtime_error(fmt::format("sbatch refused the job array (exit code {}): {}", code, text));
+  result.slurm_job = text.substr(text.rfind('\n') == std::string::npos ? 0 : text.rfind('\n') + 1);
+  result.slurm_job = result.slurm_job.substr(0, result.slurm_job.find(';'));  // "id;cluster"
+  const fs::path submissions = dir / "slurm" / "submitted.json";
+  json all = fs::exists(submissions) ? runner::read_json_file(submissions.string()) : json::array();
+  all.push_back({{"job", result.slurm_job}, {"array", indices}, {"sbatch", args}});
+  runner::write_json_file(submissions.string(), all);
+  return result;
+}
+
 void write_status(const fs::path& dir, const std::vector<CellRun>& runs) {
   json cells = json::array();
   for (const CellRun& r : runs) {
@@ -240,6 +397,7 @@ BenchResult run_bench(const BenchOptions& options) {
   const fs::path dir = result.dir;
   if (fs::exists(dir) && !fs::is_directory(dir))
     throw UserError(fmt::format("--out \"{}\" is a file, not a directory.", dir.string()));
+  if (options.cell >= 0) return run_one_cell(options, suite, dir);
   fs::create_directories(dir / "logs");
   runner::RunDirLock lock(dir.string());
   const fs::path record = dir / "suite.json";
@@ -263,6 +421,11 @@ BenchResult run_bench(const BenchOptions& options) {
       r.resume = fs::exists(run_dir / "config.json");
     }
     runs.push_back(r);
+  }
+  if (options.launcher == Launcher::slurm) {
+    std::vector<bool> done;
+    for (const CellRun& r : runs) done.push_back(r.state == CellState::kDone);
+    return submit_to_slurm(options, suite, dir, done);
   }
   const int jobs = options.jobs > 0
                        ? options.jobs
@@ -292,19 +455,8 @@ BenchResult run_bench(const BenchOptions& options) {
       if (stopping || running >= jobs) break;
       if (r.state != CellState::kPending) continue;
       const Cell& c = *r.cell;
-      const fs::path run_dir = dir / c.dir;
-      std::vector<std::string> args = {options.utopia};
-      if (r.resume) {
-        args.insert(args.end(),
-                    {"resume", run_dir.string(), "--quiet", "--env-steps",
-                     std::to_string(c.env_steps), "--episodes", std::to_string(c.episodes)});
-      } else {
-        fs::create_directories(run_dir.parent_path());
-        args.insert(args.end(), {"run", c.experiment, "--out", run_dir.string(), "--quiet",
-                                 "--seed", std::to_string(c.seed)});
-        for (const auto& o : c.overrides) args.insert(args.end(), {"--set", o});
-      }
-      r.pid = spawn_cell(args, dir / "logs" / (slug(c.id) + ".txt"));
+      r.pid = spawn_cell(cell_command(c, dir / c.dir, r.resume, options.utopia),
+                         dir / "logs" / (slug(c.id) + ".txt"));
       r.state = CellState::kRunning;
       ++running;
       write_status(dir, runs);

@@ -12,6 +12,10 @@
 
 namespace utopia::bench {
 
+// Where the cells run: here, N at a time, or as the tasks of a Slurm job array
+// (sbatch; one cell a task, each with the local rules for finished and resumed cells).
+enum class Launcher { local, slurm };
+
 struct BenchOptions {
   std::string suite;              // the suite file
   std::vector<std::string> sets;  // --set overrides of the suite file
@@ -21,6 +25,11 @@ struct BenchOptions {
   std::string utopia;           // this binary, started for each cell
   bool plain_progress = false;  // plain lines (CI=true, not a terminal)
   bool quiet = false;           // no progress at all
+  Launcher launcher = Launcher::local;
+  std::vector<std::string> slurm_args;  // passed to sbatch as they are (--partition=..., --time=...)
+  // Runs only the cell of this index (0-based, as --list orders them) in the foreground,
+  // without the suite's lock: what each task of a Slurm array runs. -1: every cell.
+  int cell = -1;
 };
 
 struct BenchResult {
@@ -28,10 +37,16 @@ struct BenchResult {
   int done = 0, failed = 0, left = 0;  // left: not run because the suite was stopped
   bool stopped = false;
   ReportResult report;  // written when the suite ran to its end
+  // --launcher slurm: the job array submitted (empty when every cell was done).
+  std::string slurm_job;
+  int submitted = 0;
+  // --cell: how that cell's run ended (its exit code).
+  int cell_exit_code = 0;
 };
 
 // Throws ConfigError for a bad suite file, UserError for a suite directory holding a
-// different suite (other than added cells or raised budgets).
+// different suite (other than added cells or raised budgets), std::runtime_error when
+// sbatch refuses the job.
 BenchResult run_bench(const BenchOptions& options);
 
 }  // namespace utopia::bench

@@ -383,6 +383,18 @@ int cmd_bench(bench::BenchOptions options) {
   const char* ci = std::getenv("CI");
   options.plain_progress = ci != nullptr && std::string(ci) == "true";
   bench::BenchResult r = bench::run_bench(options);
+  if (options.cell >= 0) return r.cell_exit_code;
+  if (options.launcher == bench::Launcher::slurm) {
+    if (r.submitted == 0)
+      std::printf("suite %s: every cell is done; nothing to submit\n", r.dir.c_str());
+    else
+      std::printf(
+          "suite %s: %d cells submitted as Slurm job array %s (%d already done); when squeue -j "
+          "%s lists none: utopia report %s\n",
+          r.dir.c_str(), r.submitted, r.slurm_job.c_str(), r.done, r.slurm_job.c_str(),
+          r.dir.c_str());
+    return kExitOk;
+  }
   std::printf("suite %s: %d cells done, %d failed, %d left\n", r.dir.c_str(), r.done, r.failed,
               r.left);
   if (r.stopped) {
@@ -546,6 +558,17 @@ int main(int argc, char** argv) {
                         "suite directory (default bench/<suite>-<preset>)");
   bench_cmd->add_option("--set", bench_options.sets, "override a suite key: PATH=VALUE");
   bench_cmd->add_flag("--quiet", bench_options.quiet, "no progress line");
+  std::string bench_launcher = "local";
+  bench_cmd
+      ->add_option("--launcher", bench_launcher,
+                   "local (cells here, --jobs at a time) or slurm (a job array through sbatch)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"local", "slurm"}));
+  bench_cmd->add_option("--slurm-arg", bench_options.slurm_args,
+                        "an sbatch option for every task, e.g. --slurm-arg=--time=2:00:00");
+  bench_cmd->add_option("--cell", bench_options.cell,
+                        "run only the cell of this index (what each Slurm task runs)")
+      ->check(CLI::Range(0, 1 << 20));
   bool bench_list = false;
   bench_cmd->add_flag("--list", bench_list, "validate the suite and list its cells; run nothing");
 
@@ -576,6 +599,10 @@ int main(int argc, char** argv) {
     if (eval->parsed()) return cmd_eval(run_dir, episodes, which);
     if (digest->parsed()) return cmd_digest(run_dir, which);
     if (list->parsed()) return cmd_list();
+    if (bench_cmd->parsed()) {
+      bench_options.launcher =
+          bench_launcher == "slurm" ? bench::Launcher::slurm : bench::Launcher::local;
+    }
     if (bench_cmd->parsed())
       return bench_list ? cmd_bench_list(bench_options) : cmd_bench(bench_options);
     if (report->parsed()) return cmd_report(report_dir);
