@@ -133,6 +133,21 @@ TEST_CASE("a group sums, gathers, broadcasts and agrees on min and max", "[distr
   });
 }
 
+TEST_CASE("the ring sum is exact and the same on every rank, in chunks of any size",
+          "[distributed]") {
+  on_ranks(3, [](Group& g) {
+    // 1003 elements: chunks of 334, 334 and 335; element i sums to (1 + 2 + 3) i.
+    auto index = torch::arange(1003, torch::kFloat32);
+    std::vector<torch::Tensor> t = {index * (g.rank() + 1),
+                                    torch::arange(20, torch::kInt64) * (g.rank() + 1)};
+    g.allreduce_sum(t);
+    CHECK(torch::equal(t[0], index * 6));
+    CHECK(torch::equal(t[1], torch::arange(20, torch::kInt64) * 6));
+    CHECK(g.all_stats().calls == 2);
+    CHECK(g.all_stats().bytes == 1003 * 4 + 20 * 8);
+  });
+}
+
 TEST_CASE("gradients are averaged with each rank's sample count as its weight", "[distributed]") {
   on_ranks(2, [](Group& g) {
     auto w = torch::zeros({2}, torch::requires_grad());

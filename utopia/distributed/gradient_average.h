@@ -25,10 +25,18 @@ class Group;
 void average_gradients(Group* group, const std::vector<torch::Tensor>& parameters,
                        double weight = 1.0);
 
+// Networks stepped together (an actor and its critic), each with its own sample count:
+// one collective for all of them (each collective waits for the slowest rank).
+struct GradientShare {
+  std::vector<torch::Tensor> parameters;
+  double weight = 1.0;
+};
+void average_gradients(Group* group, const std::vector<GradientShare>& shares);
+
 // Rank 0's values of `tensors` (parameters, buffers) into every rank's, in place.
 void broadcast_from_first(Group* group, const std::vector<torch::Tensor>& tensors);
 
-// Floats per gradient bucket (4 MiB).
-constexpr int64_t kBucketFloats = int64_t{1} << 20;
+// Floats per gradient bucket (16 MiB): bounds the copy a collective holds at once.
+constexpr int64_t kBucketFloats = int64_t{1} << 22;
 
 }  // namespace utopia::distributed

@@ -145,19 +145,58 @@ void Group::guarded(const std::string& what, F&& f) {
 }
 
 void Group::allreduce_sum(std::vector<torch::Tensor>& tensors) {
-  // One collective per tensor (Gloo reads a list as one tensor per device), all in flight.
-  std::vector<std::function<void()>> pending;
-  for (auto& t : tensors) pending.push_back(start_sum(t));
-  for (auto& wait : pending) wait();
+  for (auto& t : tensors) ring_sum(t);
+}
+
+// The ring algorithm (reduce-scatter, then all-gather: 2 (W - 1) steps, each sending
+// 1/W of the tensor to the next rank) on c10d's point-to-point send and recv over the
+// same Gloo pairs. Measured here on 2 ranks over loopback, a 125 KiB sum takes ~0.37 ms
+// this way and 1.6-1.9 ms through ProcessGroupGloo::allreduce, whose work runs on a
+// worker thread and waits on wake-ups between its steps. Each chunk's sum is made on one
+// rank and copied to the others, so every rank ends with the same bits.
+void Group::ring_sum(torch::Tensor& tensor) {
+  ++all_.calls;
+  all_.bytes += static_cast<int64_t>(tensor.nbytes());
+  const int64_t n = tensor.numel();
+  if (n < 4 * size_) {  // too small to cut into chunks: c10d's own allreduce
+    std::vector<torch::Tensor> t = {tensor};
+    guarded("an allreduce", [&] { impl_->gloo->allreduce(t)->wait(); });
+    return;
+  }
+  torch::Tensor flat = tensor.view({-1});
+  auto chunk = [&](int64_t i) {
+    const int64_t c = ((i % size_) + size_) % size_;
+    return flat.slice(0, c * n / size_, (c + 1) * n / size_);
+  };
+  const int right = (rank_ + 1) % size_, left = (rank_ + size_ - 1) % size_;
+  // Tags unique to this sum and step (a peer may be one sum ahead on another pair).
+  const int base = static_cast<int>((rings_++ % (1 << 20)) * (2 * size_));
+  auto exchange = [&](int step, const torch::Tensor& out, const torch::Tensor& in) {
+    std::vector<torch::Tensor> send = {out.contiguous()}, recv = {in};
+    auto sent = impl_->gloo->send(send, right, base + step);
+    auto received = impl_->gloo->recv(recv, left, base + step);
+    received->wait(timeout_);
+    sent->wait(timeout_);
+  };
+  guarded("an allreduce", [&] {
+    torch::Tensor incoming;
+    for (int s = 0; s < size_ - 1; ++s) {  // reduce-scatter: chunk rank - s - 1 ends here
+      torch::Tensor target = chunk(rank_ - s - 1);
+      if (!incoming.defined() || incoming.numel() != target.numel())
+        incoming = torch::empty_like(target);
+      exchange(s, chunk(rank_ - s), incoming);
+      target.add_(incoming);
+    }
+    for (int s = 0; s < size_ - 1; ++s) {  // all-gather the summed chunks
+      torch::Tensor target = chunk(rank_ - s);
+      exchange(size_ - 1 + s, chunk(rank_ + 1 - s), target);
+    }
+  });
 }
 
 std::function<void()> Group::start_sum(torch::Tensor& tensor) {
-  std::vector<torch::Tensor> t = {tensor};
-  c10::intrusive_ptr<c10d::Work> work;
-  guarded("an allreduce", [&] { work = impl_->gloo->allreduce(t); });
-  ++all_.calls;
-  all_.bytes += static_cast<int64_t>(tensor.nbytes());
-  return [this, work] { guarded("an allreduce", [&] { work->wait(); }); };
+  ring_sum(tensor);
+  return [] {};
 }
 
 void Group::allreduce_max(torch::Tensor& tensor) {

@@ -74,7 +74,8 @@ class Group {
   // In place, over all ranks (CPU, contiguous, float32/float64/int64).
   void allreduce_sum(std::vector<torch::Tensor>& tensors);
   // Starts an in-place sum of one tensor; calling the returned function completes it.
-  // Started sums complete in the order they were started, on every rank.
+  // Started sums complete in the order they were started, on every rank. (The ring sum
+  // runs in the caller's thread, so today it completes before it returns.)
   std::function<void()> start_sum(torch::Tensor& tensor);
   void allreduce_max(torch::Tensor& tensor);
   void allreduce_min(torch::Tensor& tensor);
@@ -93,11 +94,13 @@ class Group {
   [[noreturn]] void fail(const std::string& what, const std::exception& e);
   template <typename F>
   void guarded(const std::string& what, F&& f);
+  void ring_sum(torch::Tensor& tensor);  // in place, contiguous
 
   int rank_ = 0, size_ = 1;
   std::chrono::milliseconds timeout_;
   std::vector<std::string> members_;
   int64_t gathers_ = 0;  // sequence number of allgather keys in the store
+  int64_t rings_ = 0;    // sequence number of ring sums (their tags)
   CollectiveStats all_, gradients_;
   std::unique_ptr<Impl> impl_;
 };

@@ -104,8 +104,9 @@ MetricRow VaePurifier::train_step(const torch::Tensor& x0, const torch::Tensor& 
   auto loss = recon + options_.vae_beta * kl;
   optimizer_->zero_grad();
   loss.backward();
-  distributed::average_gradients(group_, encoder_->parameters(), static_cast<double>(rows.size(0)));
-  distributed::average_gradients(group_, decoder_->parameters(), static_cast<double>(rows.size(0)));
+  const double samples = static_cast<double>(rows.size(0));
+  distributed::average_gradients(
+      group_, {{encoder_->parameters(), samples}, {decoder_->parameters(), samples}});
   optimizer_->step();
   return {{"diffusion/loss", loss.item<double>()}};
 }
@@ -227,8 +228,8 @@ MetricRow GuidedDiffusionPurifier::train_step(const torch::Tensor& x0, const tor
   losses.predictors.backward();
   if (group_) {
     const double rows = guidance.mask.sum().item<double>();
-    distributed::average_gradients(group_, guidance_->split_parameters(), rows);
-    distributed::average_gradients(group_, guidance_->predictor_parameters(), rows);
+    distributed::average_gradients(
+        group_, {{guidance_->split_parameters(), rows}, {guidance_->predictor_parameters(), rows}});
   }
   split_optimizer_->step();
   predictor_optimizer_->step();

@@ -44,14 +44,18 @@ PpoLosses ppo_losses(const PpoLossInput& in, const PpoLossOptions& o) {
 void ppo_step(const PpoLosses& losses, torch::nn::Module& actor, torch::optim::Optimizer& actor_opt,
               torch::nn::Module& critic, torch::optim::Optimizer& critic_opt,
               const PpoStepOptions& o, MetricRow& sums) {
+  // Both backward passes before either step (the networks share no parameters), so a
+  // data-parallel step averages both gradients in one collective.
   actor_opt.zero_grad();
   (losses.policy - o.entropy_coef * losses.entropy).backward();
-  if (o.group) distributed::average_gradients(o.group, actor.parameters(), losses.policy_count.item<double>());
-  const double actor_norm = torch::nn::utils::clip_grad_norm_(actor.parameters(), o.grad_clip);
-  actor_opt.step();
   critic_opt.zero_grad();
   (o.value_coef * losses.value).backward();
-  if (o.group) distributed::average_gradients(o.group, critic.parameters(), losses.value_count.item<double>());
+  if (o.group)
+    distributed::average_gradients(
+        o.group, {{actor.parameters(), losses.policy_count.item<double>()},
+                  {critic.parameters(), losses.value_count.item<double>()}});
+  const double actor_norm = torch::nn::utils::clip_grad_norm_(actor.parameters(), o.grad_clip);
+  actor_opt.step();
   const double critic_norm = torch::nn::utils::clip_grad_norm_(critic.parameters(), o.grad_clip);
   critic_opt.step();
   sums["losses/policy_loss"] += losses.policy.item<double>();
