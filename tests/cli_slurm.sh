@@ -80,4 +80,13 @@ rows=$(($(wc -l < "$out/results.csv") - 1))
 ! grep -q ",false," "$out/results.csv" || fail "a cell did not finish: $(cat "$out/results.csv")"
 "$utopia" bench "$suite" --preset quick --launcher slurm --out "$out" > "$dir/again.txt" 2>&1
 grep -q "every cell is done; nothing to submit" "$dir/again.txt" || fail "$(cat "$dir/again.txt")"
-echo "ok (job array $job)"
+# One run over 2 ranks started by srun, as Slurm users start PyTorch: the ranks come from
+# SLURM_PROCID and SLURM_NTASKS, the rendezvous from MASTER_ADDR and MASTER_PORT.
+MASTER_ADDR=127.0.0.1 MASTER_PORT=$(( 20000 + RANDOM % 20000 )) \
+  srun --ntasks=2 --cpus-per-task=1 "$utopia" run "$source/experiments/mmdp_qmix.json" \
+  --set train.env_steps=600 --set train.num_envs=2 --set eval.interval=300 --check-every 1 \
+  --quiet --out "$dir/srun" > "$dir/srun.txt" 2>&1 || fail "srun of 2 ranks exited $?: $(cat "$dir/srun.txt")"
+grep -q '"finished": true' "$dir/srun/summary.json" || fail "the srun run did not finish"
+grep -q '"ranks": 2' "$dir/srun/summary.json" || fail "the srun run was not on 2 ranks"
+ls "$dir"/srun/checkpoints/ckpt-*.rank1.utck > /dev/null || fail "no shard of rank 1"
+echo "ok (job array $job, and a 2-rank run under srun)"
