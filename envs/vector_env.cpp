@@ -36,9 +36,8 @@ void VectorEnv::read_buffers(int i) {
 void VectorEnv::begin_reset_one(int i) {
   auto idx = static_cast<size_t>(i);
   int64_t episode = episode_counters_[idx]++;
-  envs_[idx]->begin_reset(
-      derive_seed(options_.seed, static_cast<uint64_t>(options_.first_copy + i),
-                  static_cast<uint64_t>(episode)));
+  envs_[idx]->begin_reset(derive_seed(options_.seed, static_cast<uint64_t>(options_.first_copy + i),
+                                      static_cast<uint64_t>(episode)));
   current_[idx] = EpisodeStats{i, episode, 0.0, 0, false, false};
 }
 

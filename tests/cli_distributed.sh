@@ -19,16 +19,7 @@ small=(--set train.num_envs=2 --set algo.prefill_steps=20 --set algo.model_updat
 exp="$experiments/mmdp_utopia.json"
 
 # Metrics rows without the timing columns (wall_seconds, charts/SPS, time/*).
-rows() {
-  "$python" - "$1" <<'EOF'
-import json, sys
-for line in open(sys.argv[1]):
-    row = json.loads(line)
-    print(json.dumps({k: v for k, v in row.items()
-                      if k not in ("wall_seconds", "charts/SPS") and not k.startswith("time/")},
-                     sort_keys=True))
-EOF
-}
+rows() { "$python" "$(dirname "$0")/rows_without_timing.py" "$1"; }
 
 # 1. A whole run on 2 ranks; every update checks that the ranks hold the same parameters.
 "$utopia" run "$exp" "${small[@]}" --set train.episodes=10 --nproc 2 --check-every 1 \

@@ -48,14 +48,7 @@ cases=(
 
 # metrics.jsonl without the columns that measure time.
 strip_timing() {
-  python3 - "$1" <<'EOF'
-import json, sys
-for line in open(sys.argv[1]):
-    row = json.loads(line)
-    print(json.dumps({k: v for k, v in row.items()
-                      if k not in ("wall_seconds", "charts/SPS") and not k.startswith("time/")},
-                     sort_keys=True))
-EOF
+  python3 tests/rows_without_timing.py "$1"
 }
 
 failed=0

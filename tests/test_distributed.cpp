@@ -6,8 +6,8 @@
 #include <mutex>
 #include <thread>
 
-#include <catch2/catch.hpp>
 #include <torch/torch.h>
+#include <catch2/catch.hpp>
 
 #include "utopia/algos/algorithm.h"
 #include "utopia/algos/ppo/masks.h"
@@ -70,8 +70,8 @@ data::EpisodeBatch episodes_of(const data::EpisodeBatch& b, int from, int count)
 
 // `episodes` mmdp episodes of uniform random play (k = 2 distractors), seed 5.
 data::EpisodeBatch random_episodes(const runner::Experiment& x, int episodes) {
-  auto random = runner::parse_experiment(
-      {{"env", x.config["env"]}, {"algo", {{"name", "random"}}}}, "random");
+  auto random = runner::parse_experiment({{"env", x.config["env"]}, {"algo", {{"name", "random"}}}},
+                                         "random");
   auto policy = random.make_algorithm(x.make_env()->spec(), 5);
   runner::EpisodeRunner runner(x.make_env, episodes, 5);
   data::EpisodeBatch batch;

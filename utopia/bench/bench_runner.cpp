@@ -237,7 +237,8 @@ std::string shell_quoted(const std::string& s) {
 // Runs a command, returning its exit code and what it printed (stdout and stderr).
 std::pair<int, std::string> run_capturing(const std::vector<std::string>& args) {
   int pipe_fds[2];
-  if (::pipe(pipe_fds) != 0) throw std::runtime_error(std::string("pipe(): ") + std::strerror(errno));
+  if (::pipe(pipe_fds) != 0)
+    throw std::runtime_error(std::string("pipe(): ") + std::strerror(errno));
   posix_spawn_file_actions_t files;
   posix_spawn_file_actions_init(&files);
   posix_spawn_file_actions_addopen(&files, STDIN_FILENO, "/dev/null", O_RDONLY, 0);
@@ -284,15 +285,17 @@ BenchResult run_one_cell(const BenchOptions& options, const Suite& suite, const 
   check_compatible(runner::read_json_file(record.string()), suite, dir);
   const int n = static_cast<int>(suite.cells.size());
   if (options.cell >= n)
-    throw UserError(fmt::format("--cell {}: the suite has {} cells (0 to {}).", options.cell, n, n - 1));
+    throw UserError(
+        fmt::format("--cell {}: the suite has {} cells (0 to {}).", options.cell, n, n - 1));
   const Cell& c = suite.cells[static_cast<size_t>(options.cell)];
   const fs::path run_dir = dir / c.dir;
   if (finished(c, run_dir)) {
     result.done = 1;
     return result;
   }
-  const pid_t pid = spawn_cell(cell_command(c, run_dir, fs::exists(run_dir / "config.json"), options.utopia),
-                               dir / "logs" / (slug(c.id) + ".txt"));
+  const pid_t pid =
+      spawn_cell(cell_command(c, run_dir, fs::exists(run_dir / "config.json"), options.utopia),
+                 dir / "logs" / (slug(c.id) + ".txt"));
   bool passed_stop = false;
   int status = 0;
   for (;;) {
@@ -338,26 +341,29 @@ BenchResult submit_to_slurm(const BenchOptions& options, const Suite& suite, con
                      shell_quoted(options.preset);
   for (const auto& set : options.sets) line += " --set " + shell_quoted(set);
   line += " --cell \"$SLURM_ARRAY_TASK_ID\" --quiet\n";
-  write_file_atomically(script.string(),
-                  "#!/bin/sh\n# Written by utopia bench --launcher slurm: array task i runs cell i "
-                  "of the suite\n# (utopia bench SUITE --list orders them), with the local rules "
-                  "for finished and\n# resumed cells. Its log: logs/<cell>.txt.\n" +
-                      line);
+  write_file_atomically(
+      script.string(),
+      "#!/bin/sh\n# Written by utopia bench --launcher slurm: array task i runs cell i "
+      "of the suite\n# (utopia bench SUITE --list orders them), with the local rules "
+      "for finished and\n# resumed cells. Its log: logs/<cell>.txt.\n" +
+          line);
   fs::permissions(script, fs::perms::owner_all | fs::perms::group_read | fs::perms::others_read);
-  std::vector<std::string> args = {"sbatch",
-                                   "--parsable",
-                                   "--job-name=utopia-" + fs::path(options.suite).stem().string(),
-                                   "--array=" + indices,
-                                   "--ntasks=1",
-                                   "--cpus-per-task=1",
-                                   "--output=" + fs::absolute(dir / "logs").string() + "/slurm-%A_%a.txt"};
+  std::vector<std::string> args = {
+      "sbatch",
+      "--parsable",
+      "--job-name=utopia-" + fs::path(options.suite).stem().string(),
+      "--array=" + indices,
+      "--ntasks=1",
+      "--cpus-per-task=1",
+      "--output=" + fs::absolute(dir / "logs").string() + "/slurm-%A_%a.txt"};
   args.insert(args.end(), options.slurm_args.begin(), options.slurm_args.end());
   args.push_back(script.string());
   const auto [code, output] = run_capturing(args);
   std::string text = output;
   while (!text.empty() && (text.back() == '\n' || text.back() == '\r')) text.pop_back();
   if (code != 0)
-    throw std::runtime_error(fmt::format("sbatch refused the job array (exit code {}): {}", code, text));
+    throw std::runtime_error(
+        fmt::format("sbatch refused the job array (exit code {}): {}", code, text));
   result.slurm_job = text.substr(text.rfind('\n') == std::string::npos ? 0 : text.rfind('\n') + 1);
   result.slurm_job = result.slurm_job.substr(0, result.slurm_job.find(';'));  // "id;cluster"
   const fs::path submissions = dir / "slurm" / "submitted.json";

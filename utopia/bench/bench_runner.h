@@ -26,7 +26,8 @@ struct BenchOptions {
   bool plain_progress = false;  // plain lines (CI=true, not a terminal)
   bool quiet = false;           // no progress at all
   Launcher launcher = Launcher::local;
-  std::vector<std::string> slurm_args;  // passed to sbatch as they are (--partition=..., --time=...)
+  std::vector<std::string>
+      slurm_args;  // passed to sbatch as they are (--partition=..., --time=...)
   // Runs only the cell of this index (0-based, as --list orders them) in the foreground,
   // without the suite's lock: what each task of a Slurm array runs. -1: every cell.
   int cell = -1;

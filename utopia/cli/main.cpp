@@ -566,8 +566,9 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"local", "slurm"}));
   bench_cmd->add_option("--slurm-arg", bench_options.slurm_args,
                         "an sbatch option for every task, e.g. --slurm-arg=--time=2:00:00");
-  bench_cmd->add_option("--cell", bench_options.cell,
-                        "run only the cell of this index (what each Slurm task runs)")
+  bench_cmd
+      ->add_option("--cell", bench_options.cell,
+                   "run only the cell of this index (what each Slurm task runs)")
       ->check(CLI::Range(0, 1 << 20));
   bool bench_list = false;
   bench_cmd->add_flag("--list", bench_list, "validate the suite and list its cells; run nothing");

@@ -44,7 +44,8 @@ void average_gradients(Group* group, const std::vector<GradientShare>& shares) {
                                          : torch::zeros({p.numel()}, p.options()));
     }
     if (b == 0)
-      for (const auto& share : shares) parts.push_back(torch::full({1}, share.weight, torch::kFloat32));
+      for (const auto& share : shares)
+        parts.push_back(torch::full({1}, share.weight, torch::kFloat32));
     flat.push_back(torch::cat(parts));
     pending.push_back(group->start_sum(flat.back()));
   }
@@ -71,7 +72,8 @@ void average_gradients(Group* group, const std::vector<GradientShare>& shares) {
   distributed::CollectiveStats& stats = group->gradient_stats();
   stats.calls += static_cast<int64_t>(flat.size());
   for (const auto& f : flat) stats.bytes += static_cast<int64_t>(f.nbytes());
-  stats.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+  stats.seconds +=
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
 }
 
 void average_gradients(Group* group, const std::vector<torch::Tensor>& parameters, double weight) {

@@ -7,9 +7,9 @@
 #include <thread>
 
 #include <fmt/format.h>
+#include <torch/torch.h>
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
-#include <torch/torch.h>
 
 #include "utopia/core/errors.h"
 
@@ -32,8 +32,8 @@ int integer_variable(const char* name, int fallback, int lo, int hi) {
     if (used == v->size() && x >= lo && x <= hi) return static_cast<int>(x);
   } catch (const std::exception&) {
   }
-  throw UserError(fmt::format("the environment variable {} is \"{}\"; expected an integer in [{}, {}].",
-                              name, *v, lo, hi));
+  throw UserError(fmt::format(
+      "the environment variable {} is \"{}\"; expected an integer in [{}, {}].", name, *v, lo, hi));
 }
 
 std::string host_name() {
@@ -90,8 +90,8 @@ Group::Group(const WorldInfo& world, const GroupOptions& options)
         loopback ? c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1")
                  : c10d::ProcessGroupGloo::createDefaultDevice());
     gloo_options->threads = 1;
-    impl_->gloo =
-        c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, world.rank, world.size, gloo_options);
+    impl_->gloo = c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, world.rank, world.size,
+                                                              gloo_options);
   } catch (const std::exception& e) {
     throw DistributedError(fmt::format(
         "rank {} of {} could not join the group at {} within {} s: {}", world.rank, world.size,
@@ -113,12 +113,14 @@ void Group::fail(const std::string& what, const std::exception& e) {
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(3);
     while (!silent.empty() && std::chrono::steady_clock::now() < deadline) {
       for (auto it = silent.begin(); it != silent.end();)
-        it = impl_->store->check({fmt::format("failed/{}", *it)}) ? silent.erase(it) : std::next(it);
+        it =
+            impl_->store->check({fmt::format("failed/{}", *it)}) ? silent.erase(it) : std::next(it);
       if (!silent.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(100));
     }
     for (int r : silent)
-      suspects += fmt::format("{}rank {} on {}", suspects.empty() ? "" : ", ", r,
-                              members_.empty() ? std::string("?") : members_[static_cast<size_t>(r)]);
+      suspects +=
+          fmt::format("{}rank {} on {}", suspects.empty() ? "" : ", ", r,
+                      members_.empty() ? std::string("?") : members_[static_cast<size_t>(r)]);
     if (suspects.empty()) suspects = "none named (every rank reported the failure)";
   } catch (const std::exception&) {
     suspects = fmt::format("rank 0 on {}, which holds the store (it does not answer)",
@@ -136,7 +138,8 @@ void Group::guarded(const std::string& what, F&& f) {
   const auto started = std::chrono::steady_clock::now();
   try {
     f();
-    all_.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+    all_.seconds +=
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   } catch (const DistributedError&) {
     throw;
   } catch (const std::exception& e) {

@@ -62,7 +62,7 @@ std::vector<RankExit> run_local_ranks(int nproc, const std::vector<std::string>&
       std::fprintf(stderr, "error: rank %d could not start: %s\n", r, std::strerror(errno));
       _exit(kExitFailed);
     }
-    setpgid(pid, pid);  // also here: no race with the child's own call
+    setpgid(pid, pid);          // also here: no race with the child's own call
     register_child_group(pid);  // a second signal or a crash of the launcher ends it
     pids.push_back(pid);
   }

@@ -123,11 +123,11 @@ void Trainer::check_ranks_agree() {
     const json theirs = json::parse(all[static_cast<size_t>(r)]);
     const json first = json::parse(all[0]);
     if (theirs == first) continue;
-    std::string what = theirs["config"] != first["config"]
-                           ? "its config differs at " +
-                                 first_differing_key(first["config"], theirs["config"])
-                           : theirs["resume"] != first["resume"] ? "one resumes, one starts"
-                                                                 : "its run directory differs";
+    std::string what =
+        theirs["config"] != first["config"]
+            ? "its config differs at " + first_differing_key(first["config"], theirs["config"])
+        : theirs["resume"] != first["resume"] ? "one resumes, one starts"
+                                              : "its run directory differs";
     throw UserError(fmt::format(
         "rank {} does not run what rank 0 runs: {}. Start every rank with the same experiment "
         "file, overrides and run directory.",
@@ -148,8 +148,7 @@ void Trainer::check_same_parameters() {
 }
 
 bool Trainer::stop_now() {
-  const bool mine =
-      stop_requested() || (options_.stop_when && options_.stop_when(st_.env_steps));
+  const bool mine = stop_requested() || (options_.stop_when && options_.stop_when(st_.env_steps));
   if (!group_) return mine;
   return group_->max(mine ? 1 : 0) > 0;
 }
@@ -172,8 +171,7 @@ void Trainer::open_outputs() {
   const std::string log_name = leader() ? "log.txt" : fmt::format("log.rank{}.txt", group_->rank());
   log_ = std::make_unique<RunLog>((fs::path(run_dir_) / log_name).string(), !quiet);
   if (leader())
-    evaluator_ =
-        std::make_unique<Evaluator>(x.make_env, x.eval.episodes, eval_seed(x.train.seed));
+    evaluator_ = std::make_unique<Evaluator>(x.make_env, x.eval.episodes, eval_seed(x.train.seed));
   steps_at_start_ = st_.env_steps;
   updates_at_start_ = st_.updates;
   wall_before_ = st_.wall_seconds;
@@ -213,7 +211,8 @@ void Trainer::save() {
   if (group_) {
     // Whole or absent: every other rank's shard is on disk before rank 0's file, the one
     // a resume looks for, is written (each file atomically).
-    if (!leader()) save_checkpoint(checkpoint_shard_path(path, group_->rank()), x_.config, st_, *algorithm_);
+    if (!leader())
+      save_checkpoint(checkpoint_shard_path(path, group_->rank()), x_.config, st_, *algorithm_);
     group_->barrier();
   }
   if (leader()) {
@@ -318,7 +317,8 @@ void Trainer::collect_and_train() {
     st_.open_row.add_update(update);
     ++st_.updates;
   }
-  if (group_ && options_.check_every > 0 && st_.updates - checked_at_updates_ >= options_.check_every)
+  if (group_ && options_.check_every > 0 &&
+      st_.updates - checked_at_updates_ >= options_.check_every)
     check_same_parameters();
 }
 

@@ -75,8 +75,8 @@ class Trainer {
   void write_row(MetricRow& row);
   void save();
   bool budget_spent() const;
-  bool stop_now();  // a signal or stop_when, agreed by every rank
-  bool leader() const;  // writes the run's files (rank 0, or the one process)
+  bool stop_now();           // a signal or stop_when, agreed by every rank
+  bool leader() const;       // writes the run's files (rank 0, or the one process)
   void check_ranks_agree();  // same config (at start) on every rank
   void check_same_parameters();
   double seconds_here() const;

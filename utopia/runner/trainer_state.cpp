@@ -91,19 +91,19 @@ EvalRecord EvalRecord::from_json(const json& j) {
 
 json TrainerState::to_json() const {
   json j = {{"env_steps", env_steps},
-          {"episodes", episodes},
-          {"updates", updates},
-          {"metrics_rows", metrics_rows},
-          {"next_eval", eval.next},
-          {"next_log", log.next},
-          {"next_checkpoint", checkpoint.next},
-          {"wall_seconds", wall_seconds},
-          {"episode_counters", episode_counters},
-          {"open_row", open_row.to_json()},
-          {"last_eval", last_eval ? last_eval->to_json() : json(nullptr)},
-          {"best_eval", best_eval ? json{{"return_mean", best_eval->return_mean},
-                                         {"env_steps", best_eval->env_steps}}
-                                  : json(nullptr)}};
+            {"episodes", episodes},
+            {"updates", updates},
+            {"metrics_rows", metrics_rows},
+            {"next_eval", eval.next},
+            {"next_log", log.next},
+            {"next_checkpoint", checkpoint.next},
+            {"wall_seconds", wall_seconds},
+            {"episode_counters", episode_counters},
+            {"open_row", open_row.to_json()},
+            {"last_eval", last_eval ? last_eval->to_json() : json(nullptr)},
+            {"best_eval", best_eval ? json{{"return_mean", best_eval->return_mean},
+                                           {"env_steps", best_eval->env_steps}}
+                                    : json(nullptr)}};
   if (world_size > 1) j["world_size"] = world_size;  // one process: as before
   return j;
 }

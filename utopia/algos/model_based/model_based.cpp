@@ -227,8 +227,8 @@ WorldModelBatch ModelBased::world_model_batch(const Sample& s, const torch::Tens
 
 torch::Tensor ModelBased::at_most_batch_rows(const torch::Tensor& rows) {
   // diffusion.batch_rows observation rows = batch_rows / N steps of all agents.
-  const int64_t limit = std::max<int64_t>(
-      1, rank_share(options_.diffusion.batch_rows, group_) / n_agents_);
+  const int64_t limit =
+      std::max<int64_t>(1, rank_share(options_.diffusion.batch_rows, group_) / n_agents_);
   if (rows.size(0) <= limit) return rows;
   return rows.index_select(
       0, torch::randperm(rows.size(0), generator_, torch::kInt64).slice(0, 0, limit));
@@ -295,8 +295,8 @@ MetricRow ModelBased::split_metrics() const {
 
 MetricRow ModelBased::model_update(ImaginationStart& starts) {
   MetricRow m;
-  Sample s = sample_batch(
-      replay_.sample_slots(rank_share(options_.world_model.batch_size, group_), rng_));
+  Sample s =
+      sample_batch(replay_.sample_slots(rank_share(options_.world_model.batch_size, group_), rng_));
   s.real_return =
       truncated_returns(s.data.reward * s.data.filled, options_.behaviour.ppo.gamma, horizon());
   cut_to_chunks(s);
@@ -331,8 +331,8 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
     // Imagination starts: non-terminal posterior states, drawn with replacement.
     auto candidates = (pass.valid * pass.cont_target).flatten().nonzero().squeeze(1);
     auto pick = candidates.index_select(
-        0, torch::randint(0, candidates.size(0), {rank_share(options_.behaviour.starts, group_)}, generator_,
-                          torch::kInt64));
+        0, torch::randint(0, candidates.size(0), {rank_share(options_.behaviour.starts, group_)},
+                          generator_, torch::kInt64));
     starts.deter = pass.sequence.deter.flatten(0, 1).index_select(0, pick);
     starts.stoch = pass.sequence.stoch.flatten(0, 1).index_select(0, pick);
     starts.prev_action =

@@ -58,7 +58,8 @@ std::vector<int64_t> ModelReplay::insert(const data::EpisodeBatch& batch,
     returns_cache_[slot].copy_(torch::tensor(g));
   }
   if (group) {
-    std::vector<torch::Tensor> sums = {torch::tensor({local[0], local[1], local[2]}, torch::kFloat64)};
+    std::vector<torch::Tensor> sums = {
+        torch::tensor({local[0], local[1], local[2]}, torch::kFloat64)};
     group->allreduce_sum(sums);
     reward_sum_sq_ += sums[0][0].item<double>();
     return_sum_sq_ += sums[0][1].item<double>();

@@ -51,9 +51,9 @@ void ppo_step(const PpoLosses& losses, torch::nn::Module& actor, torch::optim::O
   critic_opt.zero_grad();
   (o.value_coef * losses.value).backward();
   if (o.group)
-    distributed::average_gradients(
-        o.group, {{actor.parameters(), losses.policy_count.item<double>()},
-                  {critic.parameters(), losses.value_count.item<double>()}});
+    distributed::average_gradients(o.group,
+                                   {{actor.parameters(), losses.policy_count.item<double>()},
+                                    {critic.parameters(), losses.value_count.item<double>()}});
   const double actor_norm = torch::nn::utils::clip_grad_norm_(actor.parameters(), o.grad_clip);
   actor_opt.step();
   const double critic_norm = torch::nn::utils::clip_grad_norm_(critic.parameters(), o.grad_clip);

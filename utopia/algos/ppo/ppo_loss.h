@@ -33,7 +33,7 @@ struct PpoLossOptions {
 };
 
 struct PpoLosses {
-  torch::Tensor policy, value, entropy;  // differentiable
+  torch::Tensor policy, value, entropy;     // differentiable
   torch::Tensor policy_count, value_count;  // active samples the means ran over
   double approx_kl = 0, clipfrac = 0;
 };

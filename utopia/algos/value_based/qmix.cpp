@@ -248,8 +248,7 @@ void Qmix::load(torch::serialize::InputArchive& archive) {
 
 void Qmix::join(distributed::Group& group) {
   group_ = &group;
-  take_first_rank_state(group, {agent_.get(), target_agent_.get(),
-                                mixer_ ? mixer_.get() : nullptr,
+  take_first_rank_state(group, {agent_.get(), target_agent_.get(), mixer_ ? mixer_.get() : nullptr,
                                 target_mixer_ ? target_mixer_.get() : nullptr});
 }
 
