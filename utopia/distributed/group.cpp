@@ -51,7 +51,10 @@ std::string first_line(const std::string& s) { return s.substr(0, s.find('\n'));
 
 std::optional<WorldInfo> world_from_environment() {
   const bool torchrun = variable("WORLD_SIZE").has_value();
-  if (!torchrun && !variable("SLURM_NTASKS")) return std::nullopt;
+  // Slurm's variables only inside an srun step: a batch script or an salloc shell has
+  // SLURM_NTASKS too, but no ranks beside it.
+  const bool srun = variable("SLURM_STEP_ID").has_value() && variable("SLURM_NTASKS").has_value();
+  if (!torchrun && !srun) return std::nullopt;
   WorldInfo w;
   if (torchrun) {
     w.size = integer_variable("WORLD_SIZE", 1, 1, 1 << 20);

@@ -35,10 +35,11 @@ struct WorldInfo {
   int master_port = 29500;
 };
 
-// torchrun's variables RANK, WORLD_SIZE, LOCAL_RANK, MASTER_ADDR, MASTER_PORT; under
-// srun without them, SLURM_PROCID, SLURM_NTASKS and SLURM_LOCALID stand in for the first
-// three. nullopt when neither WORLD_SIZE nor SLURM_NTASKS is set (one process). Throws
-// UserError for a malformed value, naming the variable.
+// torchrun's variables RANK, WORLD_SIZE, LOCAL_RANK, MASTER_ADDR, MASTER_PORT; in an
+// srun step without them (SLURM_STEP_ID set), SLURM_PROCID, SLURM_NTASKS and
+// SLURM_LOCALID stand in for the first three. nullopt otherwise (one process: a batch
+// script's SLURM_NTASKS alone makes no ranks). Throws UserError for a malformed value,
+// naming the variable.
 std::optional<WorldInfo> world_from_environment();
 
 // Time and traffic of a group's collectives (for the cost figures of a run's summary).
