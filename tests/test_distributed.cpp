@@ -234,3 +234,46 @@ TEST_CASE("a rank that leaves makes the other's collective fail, naming it", "[d
   CHECK_THAT(message, Catch::Contains("rank 0 of 2: a barrier failed"));
   CHECK_THAT(message, Catch::Contains("Stopped answering: rank 1 on"));
 }
+
+TEST_CASE("the world comes from torchrun's variables, or from Slurm's inside an srun step",
+          "[distributed]") {
+  for (const char* v : {"RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT",
+                        "SLURM_PROCID", "SLURM_NTASKS", "SLURM_LOCALID", "SLURM_STEP_ID"})
+    unsetenv(v);
+  CHECK_FALSE(distributed::world_from_environment());  // one process
+
+  setenv("WORLD_SIZE", "4", 1);
+  setenv("RANK", "2", 1);
+  setenv("LOCAL_RANK", "0", 1);
+  setenv("MASTER_ADDR", "node7", 1);
+  setenv("MASTER_PORT", "29600", 1);
+  auto w = distributed::world_from_environment();
+  REQUIRE(w);
+  CHECK(w->size == 4);
+  CHECK(w->rank == 2);
+  CHECK(w->local_rank == 0);
+  CHECK(w->master_addr == "node7");
+  CHECK(w->master_port == 29600);
+  setenv("RANK", "4", 1);
+  CHECK_THROWS_WITH(distributed::world_from_environment(),
+                    "the environment variable RANK is \"4\"; expected an integer in [0, 3].");
+  for (const char* v : {"RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"})
+    unsetenv(v);
+
+  // A batch script (or an salloc shell) has SLURM_NTASKS but is no rank of a step.
+  setenv("SLURM_NTASKS", "2", 1);
+  setenv("SLURM_PROCID", "0", 1);
+  CHECK_FALSE(distributed::world_from_environment());
+  setenv("SLURM_STEP_ID", "0", 1);
+  setenv("SLURM_PROCID", "1", 1);
+  setenv("SLURM_LOCALID", "1", 1);
+  w = distributed::world_from_environment();
+  REQUIRE(w);
+  CHECK(w->size == 2);
+  CHECK(w->rank == 1);
+  CHECK(w->local_rank == 1);
+  CHECK(w->master_addr == "127.0.0.1");
+  CHECK(w->master_port == 29500);
+  for (const char* v : {"SLURM_PROCID", "SLURM_NTASKS", "SLURM_LOCALID", "SLURM_STEP_ID"})
+    unsetenv(v);
+}
