@@ -86,6 +86,13 @@ for f in "$dir"/killed/checkpoints/ckpt-*.utck; do
   [ -f "${f%.utck}.rank1.utck" ] || fail "the checkpoint $f has no shard of rank 1"
   "$utopia" digest "$dir/killed" --checkpoint "$f" > /dev/null || fail "the checkpoint $f does not load"
 done
+# ... and the run resumes from its last whole checkpoint, on 2 ranks, to a budget a few
+# episodes on.
+episodes=$("$python" -c "import json, sys; print(int(json.loads(open(sys.argv[1]).readlines()[-1])['episodes']))" \
+  "$dir/killed/metrics.jsonl")
+"$utopia" resume "$dir/killed" --nproc 2 --episodes $((episodes + 4)) --quiet \
+  > "$dir/killed_resume.txt" 2>&1 || fail "the resume after SIGKILL exited $?: $(cat "$dir/killed_resume.txt")"
+grep -q '"finished": true' "$dir/killed/summary.json" || fail "the resumed run did not finish"
 
 # 5. Rank 1 stopped with SIGSTOP (a hang): rank 0 gives up after the timeout, naming it.
 "$utopia" run "$exp" "${small[@]}" --set train.episodes=100000 --nproc 2 --dist-timeout 4 \
