@@ -44,6 +44,25 @@ done
 diff <(rows "$dir/whole/metrics.jsonl") <(rows "$dir/parts/metrics.jsonl") > "$dir/rows.diff" ||
   fail "the resumed run's rows differ from the whole run's: $(head -c 2000 "$dir/rows.diff")"
 
+# 2b. SIGTERM to the launcher: both ranks stop at the same batch with a whole checkpoint
+#     (exit 130).
+"$utopia" run "$exp" "${small[@]}" --set train.episodes=100000 --nproc 2 --out "$dir/term" \
+  > "$dir/term.txt" 2>&1 &
+launcher=$!
+for _ in $(seq 1 600); do
+  [ -s "$dir/term/metrics.jsonl" ] && break
+  sleep 0.1
+done
+kill -TERM "$launcher"
+set +e
+wait "$launcher"
+code=$?
+set -e
+[ "$code" = 130 ] || fail "a 2-rank run stopped by SIGTERM exited $code: $(cat "$dir/term.txt")"
+grep -q '"finished": false' "$dir/term/summary.json" || fail "the stopped run's summary says finished"
+newest=$(ls "$dir"/term/checkpoints/ckpt-*.utck | grep -v rank | sort | tail -n 1)
+[ -f "${newest%.utck}.rank1.utck" ] || fail "the stop's checkpoint $newest has no shard of rank 1"
+
 # 3. A 2-rank checkpoint on 1 rank: refused, naming the ranks it needs.
 set +e
 "$utopia" resume "$dir/parts" --episodes 12 --quiet > "$dir/one.txt" 2>&1
