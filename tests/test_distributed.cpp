@@ -237,9 +237,12 @@ TEST_CASE("a rank that leaves makes the other's collective fail, naming it", "[d
 
 TEST_CASE("the world comes from torchrun's variables, or from Slurm's inside an srun step",
           "[distributed]") {
-  for (const char* v : {"RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT",
-                        "SLURM_PROCID", "SLURM_NTASKS", "SLURM_LOCALID", "SLURM_STEP_ID"})
-    unsetenv(v);
+  const auto clear_launcher_variables = [] {
+    for (const char* v : {"RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT",
+                          "SLURM_PROCID", "SLURM_NTASKS", "SLURM_LOCALID", "SLURM_STEP_ID"})
+      unsetenv(v);
+  };
+  clear_launcher_variables();
   CHECK_FALSE(distributed::world_from_environment());  // one process
 
   setenv("WORLD_SIZE", "4", 1);
@@ -257,8 +260,7 @@ TEST_CASE("the world comes from torchrun's variables, or from Slurm's inside an 
   setenv("RANK", "4", 1);
   CHECK_THROWS_WITH(distributed::world_from_environment(),
                     "the environment variable RANK is \"4\"; expected an integer in [0, 3].");
-  for (const char* v : {"RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"})
-    unsetenv(v);
+  clear_launcher_variables();
 
   // A batch script (or an salloc shell) has SLURM_NTASKS but is no rank of a step.
   setenv("SLURM_NTASKS", "2", 1);
@@ -274,6 +276,5 @@ TEST_CASE("the world comes from torchrun's variables, or from Slurm's inside an 
   CHECK(w->local_rank == 1);
   CHECK(w->master_addr == "127.0.0.1");
   CHECK(w->master_port == 29500);
-  for (const char* v : {"SLURM_PROCID", "SLURM_NTASKS", "SLURM_LOCALID", "SLURM_STEP_ID"})
-    unsetenv(v);
+  clear_launcher_variables();
 }

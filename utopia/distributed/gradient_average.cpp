@@ -1,7 +1,6 @@
 #include "utopia/distributed/gradient_average.h"
 
 #include <chrono>
-#include <functional>
 
 #include <torch/torch.h>
 
@@ -34,7 +33,6 @@ void average_gradients(Group* group, const std::vector<GradientShare>& shares) {
     filled += n;
   }
   std::vector<torch::Tensor> flat;
-  std::vector<std::function<void()>> pending;
   for (size_t b = 0; b < buckets.size(); ++b) {
     std::vector<torch::Tensor> parts;
     for (size_t i : buckets[b]) {
@@ -47,9 +45,8 @@ void average_gradients(Group* group, const std::vector<GradientShare>& shares) {
       for (const auto& share : shares)
         parts.push_back(torch::full({1}, share.weight, torch::kFloat32));
     flat.push_back(torch::cat(parts));
-    pending.push_back(group->start_sum(flat.back()));
   }
-  for (auto& wait : pending) wait();
+  group->allreduce_sum(flat);
   std::vector<float> scale;
   const torch::Tensor totals = flat[0].slice(0, flat[0].size(0) - n_weights);
   for (int64_t k = 0; k < n_weights; ++k) {

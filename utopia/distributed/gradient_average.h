@@ -21,7 +21,7 @@ class Group;
 //
 // Not overlapped with the backward pass: a parameter's gradient becomes ready in an
 // order that depends on the rank's sequence lengths, and Gloo needs the collectives in
-// one order on every rank; the buckets are in flight together instead.
+// one order on every rank.
 void average_gradients(Group* group, const std::vector<torch::Tensor>& parameters,
                        double weight = 1.0);
 

@@ -200,11 +200,6 @@ void Group::ring_sum(torch::Tensor& tensor) {
   });
 }
 
-std::function<void()> Group::start_sum(torch::Tensor& tensor) {
-  ring_sum(tensor);
-  return [] {};
-}
-
 void Group::allreduce_max(torch::Tensor& tensor) {
   std::vector<torch::Tensor> t = {tensor};
   c10d::AllreduceOptions o;

@@ -10,7 +10,6 @@
 
 #include <chrono>
 #include <cstdint>
-#include <functional>
 #include <memory>
 #include <optional>
 #include <stdexcept>
@@ -74,10 +73,6 @@ class Group {
 
   // In place, over all ranks (CPU, contiguous, float32/float64/int64).
   void allreduce_sum(std::vector<torch::Tensor>& tensors);
-  // Starts an in-place sum of one tensor; calling the returned function completes it.
-  // Started sums complete in the order they were started, on every rank. (The ring sum
-  // runs in the caller's thread, so today it completes before it returns.)
-  std::function<void()> start_sum(torch::Tensor& tensor);
   void allreduce_max(torch::Tensor& tensor);
   void allreduce_min(torch::Tensor& tensor);
   double sum(double value);

@@ -17,6 +17,7 @@
 #include "utopia/runner/checkpoint.h"
 #include "utopia/runner/episode_runner.h"
 #include "utopia/runner/evaluate.h"
+#include "utopia/runner/load_run.h"
 #include "utopia/runner/run_dir.h"
 
 namespace utopia::runner {
@@ -40,18 +41,6 @@ std::vector<std::string> metric_columns(const std::vector<std::string>& algorith
     columns.emplace_back(c);
   return columns;
 }
-
-namespace {
-
-// FNV-1a over the bytes of the parameters: equal digests, equal bits.
-uint64_t digest(const std::vector<float>& values) {
-  uint64_t h = 0xcbf29ce484222325ull;
-  const auto* bytes = reinterpret_cast<const unsigned char*>(values.data());
-  for (size_t i = 0; i < values.size() * sizeof(float); ++i) h = (h ^ bytes[i]) * 0x100000001b3ull;
-  return h;
-}
-
-}  // namespace
 
 Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions options)
     : x_(x),
@@ -119,9 +108,9 @@ void Trainer::check_ranks_agree() {
   // Every rank must run the same experiment, start or resume alike, in the same place.
   const json mine = {{"config", x_.config}, {"resume", options_.resume}, {"run_dir", run_dir_}};
   const std::vector<std::string> all = group_->allgather(mine.dump());
+  const json first = json::parse(all[0]);
   for (int r = 1; r < group_->size(); ++r) {
     const json theirs = json::parse(all[static_cast<size_t>(r)]);
-    const json first = json::parse(all[0]);
     if (theirs == first) continue;
     std::string what =
         theirs["config"] != first["config"]
@@ -137,7 +126,7 @@ void Trainer::check_ranks_agree() {
 
 void Trainer::check_same_parameters() {
   const std::vector<std::string> all =
-      group_->allgather(std::to_string(digest(algorithm_->parameter_snapshot())));
+      group_->allgather(std::to_string(parameter_digest(algorithm_->parameter_snapshot())));
   for (int r = 1; r < group_->size(); ++r)
     if (all[static_cast<size_t>(r)] != all[0])
       throw distributed::DistributedError(fmt::format(

@@ -316,8 +316,9 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
   WorldModelPass pass = world_model_->pass(world_model_batch(s, s_hat), generator_);
   world_model_optimizer_->zero_grad();
   pass.loss.backward();
-  distributed::average_gradients(group_, world_model_->parameters(),
-                                 pass.valid.sum().item<double>());
+  if (group_)
+    distributed::average_gradients(group_, world_model_->parameters(),
+                                   pass.valid.sum().item<double>());
   m["world_model/grad_norm"] =
       torch::nn::utils::clip_grad_norm_(world_model_->parameters(), options_.world_model.grad_clip);
   world_model_optimizer_->step();

@@ -7,8 +7,10 @@
 namespace utopia::algos {
 
 namespace {
-torch::Tensor masked_mean(const torch::Tensor& x, const torch::Tensor& mask) {
-  return (x * mask).sum() / mask.sum().clamp_min(1.0);
+// `count` is mask.sum(), taken once per mask (it is also the step's weight over ranks).
+torch::Tensor masked_mean(const torch::Tensor& x, const torch::Tensor& mask,
+                          const torch::Tensor& count) {
+  return (x * mask).sum() / count.clamp_min(1.0);
 }
 }  // namespace
 
@@ -20,22 +22,24 @@ torch::Tensor huber(const torch::Tensor& error, double delta) {
 
 PpoLosses ppo_losses(const PpoLossInput& in, const PpoLossOptions& o) {
   PpoLosses out;
+  out.policy_count = in.policy_mask.sum();
+  out.value_count = in.value_mask.sum();
   auto log_ratio = in.log_probs - in.old_log_probs;
   auto ratio = log_ratio.exp();
   auto surr1 = ratio * in.advantages;
   auto surr2 = ratio.clamp(1.0 - o.clip, 1.0 + o.clip) * in.advantages;
-  out.policy = -masked_mean(torch::min(surr1, surr2), in.policy_mask);
-  out.entropy = masked_mean(in.entropy, in.policy_mask);
+  out.policy = -masked_mean(torch::min(surr1, surr2), in.policy_mask, out.policy_count);
+  out.entropy = masked_mean(in.entropy, in.policy_mask, out.policy_count);
   auto clipped = in.old_values + (in.values - in.old_values).clamp(-o.value_clip, o.value_clip);
   auto value_loss = torch::max(huber(in.returns - in.values, o.huber_delta),
                                huber(in.returns - clipped, o.huber_delta));
-  out.value = masked_mean(value_loss, in.value_mask);
-  out.policy_count = in.policy_mask.sum();
-  out.value_count = in.value_mask.sum();
+  out.value = masked_mean(value_loss, in.value_mask, out.value_count);
   {
     torch::NoGradGuard no_grad;
-    out.approx_kl = masked_mean((ratio - 1) - log_ratio, in.policy_mask).item<double>();
-    out.clipfrac = masked_mean(((ratio - 1).abs() > o.clip).to(torch::kFloat32), in.policy_mask)
+    out.approx_kl =
+        masked_mean((ratio - 1) - log_ratio, in.policy_mask, out.policy_count).item<double>();
+    out.clipfrac = masked_mean(((ratio - 1).abs() > o.clip).to(torch::kFloat32), in.policy_mask,
+                               out.policy_count)
                        .item<double>();
   }
   return out;

@@ -170,7 +170,7 @@ MetricRow Qmix::update(const data::EpisodeTensors& b, int64_t env_steps) {
 
   optimizer_->zero_grad();
   loss.backward();
-  distributed::average_gradients(group_, parameters_, count.item<double>());
+  if (group_) distributed::average_gradients(group_, parameters_, count.item<double>());
   double grad_norm = torch::nn::utils::clip_grad_norm_(parameters_, options_.grad_clip);
   optimizer_->step();
   ++updates_;
