@@ -95,7 +95,8 @@ add_library(utopia_modules STATIC
   modules/rssm.cpp
   modules/two_hot.cpp
   modules/guided_sampling.cpp
-  modules/agent_head.cpp)
+  modules/agent_head.cpp
+  modules/batch_noise.cpp)
 target_link_libraries(utopia_modules PUBLIC utopia_core utopia_distributed ${TORCH_LIBRARIES})
 utopia_warnings(utopia_modules)
 if(UTOPIA_USE_PCH)

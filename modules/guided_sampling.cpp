@@ -10,7 +10,7 @@ namespace utopia::modules {
 
 torch::Tensor guided_reverse(const DiffusionSchedule& schedule, const NoisePredictor& eps_fn,
                              torch::Tensor x, int64_t from, const torch::Tensor& nw,
-                             const GuidedSamplingOptions& o, at::Generator& gen) {
+                             const GuidedSamplingOptions& o, const BatchNoise& noise) {
   torch::NoGradGuard no_grad;
   const double s = o.scale;
   if (!o.ddim) {
@@ -20,7 +20,7 @@ torch::Tensor guided_reverse(const DiffusionSchedule& schedule, const NoisePredi
       if (s > 0 && var > 0)
         mean = o.exact ? mean / (1.0 + 2.0 * s * var * nw)
                        : mean + s * var * purity_gradient(mean, nw);
-      x = d > 1 ? mean + std::sqrt(var) * torch::randn(x.sizes(), gen, x.options()) : mean;
+      x = d > 1 ? mean + std::sqrt(var) * noise.randn(x.sizes().vec()) : mean;
     }
     return x;
   }

@@ -14,9 +14,9 @@
 #include <cstdint>
 #include <functional>
 
-#include <ATen/core/Generator.h>
 #include <torch/types.h>
 
+#include "modules/batch_noise.h"
 #include "modules/diffusion_schedule.h"
 
 namespace utopia::modules {
@@ -32,9 +32,9 @@ struct GuidedSamplingOptions {
 using NoisePredictor = std::function<torch::Tensor(const torch::Tensor& x, int64_t d)>;
 
 // From x at step `from` down to step 0. noise_weight broadcasts against x (0: a feature
-// is kept as the denoiser has it). No gradients are taken.
+// is kept as the denoiser has it); the batch's rows are x's. No gradients are taken.
 torch::Tensor guided_reverse(const DiffusionSchedule& schedule, const NoisePredictor& eps,
                              torch::Tensor x, int64_t from, const torch::Tensor& noise_weight,
-                             const GuidedSamplingOptions& options, at::Generator& generator);
+                             const GuidedSamplingOptions& options, const BatchNoise& noise);
 
 }  // namespace utopia::modules

@@ -52,14 +52,15 @@ LatentStats RssmImpl::posterior(const torch::Tensor& deter, const torch::Tensor&
   return latent_stats(posterior_->forward(torch::cat({deter, embed}, -1)), options_);
 }
 
-torch::Tensor RssmImpl::noise(std::vector<int64_t> shape, at::Generator& generator) const {
+torch::Tensor RssmImpl::noise(std::vector<int64_t> shape, const BatchNoise& noise,
+                              int64_t row_dim) const {
   if (options_.gaussian) {
     shape.push_back(options_.gaussian_dim);
-    return torch::randn(shape, generator, torch::kFloat32);
+    return noise.randn(shape, row_dim);
   }
   shape.push_back(options_.groups);
   shape.push_back(options_.classes);
-  auto u = torch::rand(shape, generator, torch::kFloat32).clamp(1e-10, 1.0 - 1e-7);
+  auto u = noise.rand(shape, row_dim).clamp(1e-10, 1.0 - 1e-7);
   return -(-u.log()).log();  // Gumbel(0, 1)
 }
 
@@ -71,21 +72,21 @@ torch::Tensor RssmImpl::sample_with_noise(const LatentStats& s, const torch::Ten
   return (one_hot + (probs - probs.detach())).flatten(-2);  // straight-through
 }
 
-torch::Tensor RssmImpl::sample(const LatentStats& s, at::Generator& generator) const {
+torch::Tensor RssmImpl::sample(const LatentStats& s, const BatchNoise& batch_noise) const {
   std::vector<int64_t> shape = s.a.sizes().vec();
   shape.resize(shape.size() - (options_.gaussian ? 1 : 2));
-  return sample_with_noise(s, noise(shape, generator));
+  return sample_with_noise(s, noise(shape, batch_noise));
 }
 
 RssmSequence RssmImpl::observe(const torch::Tensor& embed, const torch::Tensor& prev_action,
-                               at::Generator& generator) {
+                               const BatchNoise& batch_noise) {
   const int64_t b = embed.size(0), steps = embed.size(1);
   auto deter = torch::zeros({b, options_.deter}, embed.options());
   auto stoch = torch::zeros({b, stoch_dim()}, embed.options());
   // Only what feeds the next step stays in the scan; the prior is a function of the
   // deterministic states alone and runs once over the whole sequence afterwards.
   std::vector<torch::Tensor> deters, stochs, post_a, post_b;
-  auto noise_all = noise({steps, b}, generator);  // one draw for the whole scan
+  auto noise_all = noise({steps, b}, batch_noise, 1);  // one draw for the whole scan
   for (int64_t t = 0; t < steps; ++t) {
     deter = deter_step(deter, stoch, prev_action.select(1, t));
     auto q = posterior(deter, embed.select(1, t));

@@ -13,6 +13,7 @@
 #include <torch/nn/modules/linear.h>
 #include <torch/nn/modules/rnn.h>
 
+#include "modules/batch_noise.h"
 #include "modules/mlp.h"
 
 namespace utopia::modules {
@@ -59,16 +60,19 @@ class RssmImpl : public torch::nn::Module {
                            const torch::Tensor& action);
   LatentStats prior(const torch::Tensor& deter);
   LatentStats posterior(const torch::Tensor& deter, const torch::Tensor& embed);
-  // A differentiable sample of z (straight-through for categorical, reparameterised for Gaussian).
-  torch::Tensor sample(const LatentStats& stats, at::Generator& generator) const;
+  // A differentiable sample of z (straight-through for categorical, reparameterised for
+  // Gaussian); the batch's rows are the stats' first dimension.
+  torch::Tensor sample(const LatentStats& stats, const BatchNoise& batch_noise) const;
   // The same from pre-drawn noise: Gumbel noise (categorical) or N(0, 1) (Gaussian) of the
-  // stats' shape; noise(shape) draws it.
+  // stats' shape; noise(shape) draws it, the batch's rows at `row_dim` of `batch_shape`.
   torch::Tensor sample_with_noise(const LatentStats& stats, const torch::Tensor& noise) const;
-  torch::Tensor noise(std::vector<int64_t> batch_shape, at::Generator& generator) const;
+  torch::Tensor noise(std::vector<int64_t> batch_shape, const BatchNoise& batch_noise,
+                      int64_t row_dim = 0) const;
   // The posterior pass over sequences: embed [B, T, E], prev_action [B, T, A] (the
-  // action before step t; zeros at t = 0), starting from the zero state.
+  // action before step t; zeros at t = 0), starting from the zero state. The batch's
+  // rows are the B sequences.
   RssmSequence observe(const torch::Tensor& embed, const torch::Tensor& prev_action,
-                       at::Generator& generator);
+                       const BatchNoise& batch_noise);
 
  private:
   RssmOptions options_;

@@ -79,10 +79,15 @@ data::EpisodeBatch random_episodes(const runner::Experiment& x, int episodes) {
   return batch;
 }
 
+struct ParameterDifference {
+  double largest = 0;
+  double share_above_1e6 = 0;  // of the parameters, the share that differ by more than 1e-6
+};
+
 // Trains one algorithm on all `episodes` and a 2-rank group on halves of them (rank r
-// gets the r-th half); returns the largest parameter difference after `train` calls.
-double two_ranks_against_one(const runner::Experiment& x, const data::EpisodeBatch& episodes,
-                             int train_calls) {
+// gets the r-th half); how the parameters differ after `train_calls` train() calls.
+ParameterDifference two_ranks_against_one(const runner::Experiment& x,
+                                          const data::EpisodeBatch& episodes, int train_calls) {
   const auto spec = x.make_env()->spec();
   auto make = [&] {
     torch::manual_seed(3);  // the same initial parameters for every copy
@@ -93,21 +98,29 @@ double two_ranks_against_one(const runner::Experiment& x, const data::EpisodeBat
   ranks.push_back(make());
   ranks.push_back(make());
   const int half = episodes.n_episodes / 2;
+  one->begin_episodes(episodes.n_episodes);
   one->observe(episodes);
-  for (int k = 0; k < train_calls; ++k) one->train(1000, episodes.n_episodes);
+  for (int k = 0; k < train_calls; ++k) one->train(1000 * (k + 1), episodes.n_episodes);
   on_ranks(2, [&](Group& group) {
     auto& algorithm = *ranks[static_cast<size_t>(group.rank())];
     algorithm.join(group);
+    algorithm.begin_episodes(half);
     algorithm.observe(episodes_of(episodes, group.rank() * half, half));
-    for (int k = 0; k < train_calls; ++k) algorithm.train(1000, episodes.n_episodes);
+    for (int k = 0; k < train_calls; ++k) algorithm.train(1000 * (k + 1), episodes.n_episodes);
   });
   const auto a = one->parameter_snapshot(), b0 = ranks[0]->parameter_snapshot(),
              b1 = ranks[1]->parameter_snapshot();
   REQUIRE(a.size() == b0.size());
   REQUIRE(b0 == b1);  // the ranks agree to the bit
-  double worst = 0;
-  for (size_t i = 0; i < a.size(); ++i) worst = std::max(worst, std::abs(double(a[i]) - b0[i]));
-  return worst;
+  ParameterDifference d;
+  int64_t above = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    const double diff = std::abs(double(a[i]) - b0[i]);
+    d.largest = std::max(d.largest, diff);
+    above += diff > 1e-6;
+  }
+  d.share_above_1e6 = static_cast<double>(above) / static_cast<double>(a.size());
+  return d;
 }
 
 }  // namespace
@@ -201,7 +214,7 @@ TEST_CASE("QMIX on 2 ranks takes the steps one process takes on the same global 
         {{"name", "qmix"}, {"batch_size", 8}, {"updates_per_batch", 3}, {"rnn_hidden", 16}}}},
       "qmix");
   const auto episodes = random_episodes(x, 8);
-  CHECK(two_ranks_against_one(x, episodes, 2) < 1e-5);
+  CHECK(two_ranks_against_one(x, episodes, 2).largest < 1e-5);
 }
 
 TEST_CASE("MAPPO on 2 ranks takes the steps one process takes on the same global batch",
@@ -211,7 +224,50 @@ TEST_CASE("MAPPO on 2 ranks takes the steps one process takes on the same global
        {"algo", {{"name", "mappo"}, {"num_mini_batch", 1}, {"ppo_epochs", 3}, {"hidden", 16}}}},
       "mappo");
   const auto episodes = random_episodes(x, 8);
-  CHECK(two_ranks_against_one(x, episodes, 2) < 1e-5);
+  CHECK(two_ranks_against_one(x, episodes, 2).largest < 1e-5);
+}
+
+// UTOPIA draws noise everywhere (diffusion steps, latent samples, imagined actions,
+// imagination starts, mini-batches): every draw is made for the global batch and each
+// rank keeps its rows (modules::BatchNoise), so the two ranks' rows get the noise the
+// one process's rows get. The world model sees all 8 episodes (batch_size 8, whole
+// episodes), the diffusion and guidance a random 20 of the global steps, PPO 24 starts
+// drawn over both ranks' candidates in 2 mini-batches.
+// After one round (a diffusion, a guidance and a world-model step, 4 PPO steps) the
+// tolerance is the one above. Later rounds add Adam's amplification: it divides each
+// gradient component by its own running magnitude, so a component whose exact gradient
+// is near zero (the reward trunk behind its zero-initialised output layer) steps by up
+// to lr with a sign set by rounding, and the two summation orders round differently.
+// Measured after 3 rounds: 56 of 32956 parameters differ by more than 1e-6, the largest
+// by 3.0e-5. So then: at most 0.5% of parameters beyond 1e-6 and none beyond 1e-4 (the
+// smallest lr is 3e-4). A rank drawing other noise, a wrong weight or a missing sum
+// moves a whole module by ~lr (the smallest, the actor, has over 256 parameters: 0.8%).
+TEST_CASE("UTOPIA on 2 ranks takes the steps one process takes on the same global batch",
+          "[distributed]") {
+  auto x = runner::parse_experiment(
+      {{"env", {{"name", "mmdp"}, {"wrappers", {{{"name", "distractors"}, {"k", 2}}}}}},
+       {"algo",
+        {{"name", "utopia"},
+         {"prefill_steps", 0},
+         {"model_updates_per_step", 0.001},
+         {"behaviour_updates_per_step", 0.001},
+         {"world_model",
+          {{"batch_size", 8},
+           {"deter", 16},
+           {"hidden", 16},
+           {"embed", 16},
+           {"groups", 4},
+           {"classes", 4}}},
+         {"diffusion", {{"width", 16}, {"batch_rows", 40}}},
+         {"guidance", {{"hidden", 16}}},
+         {"behaviour", {{"starts", 24}, {"hidden", 16}, {"num_mini_batch", 2}, {"ppo_epochs", 2}}},
+         {"horizon", {{"mode", "fixed"}, {"fixed", 4}}}}}},
+      "utopia");
+  const auto episodes = random_episodes(x, 8);
+  CHECK(two_ranks_against_one(x, episodes, 1).largest < 1e-5);
+  const ParameterDifference later = two_ranks_against_one(x, episodes, 3);
+  CHECK(later.share_above_1e6 < 0.005);
+  CHECK(later.largest < 1e-4);
 }
 
 TEST_CASE("a rank that leaves makes the other's collective fail, naming it", "[distributed]") {

@@ -121,8 +121,11 @@ TEST_CASE("imagination: shapes, predicted action masks and termination", "[algos
   auto wm = small_world_model();
   modules::PolicyNet actor(modules::PolicyNetOptions(5 + 2, 3).hidden(16).recurrent(false));
   auto gen = at::make_generator<at::CPUGeneratorImpl>(4);
-  algos::ImaginationStart start{torch::randn({6, 16}), torch::zeros({6, 16}),
-                                torch::zeros({6, 2, 3}), torch::zeros({6})};
+  algos::ImaginationStart start;
+  start.deter = torch::randn({6, 16});
+  start.stoch = torch::zeros({6, 16});
+  start.prev_action = torch::zeros({6, 2, 3});
+  start.real_return = torch::zeros({6});
   // Action 1 predicted unavailable everywhere, the others available.
   set_output_bias(*wm->named_children()["avail"], "rest.out.bias", {50.0f, -50.0f, 50.0f});
   SECTION("continuing") {

@@ -28,4 +28,13 @@ int64_t rank_share(int64_t total, const distributed::Group* group) {
   return total * (r + 1) / w - total * r / w;
 }
 
+modules::RowLayout rank_rows(int64_t local_rows, distributed::Group* group) {
+  if (group == nullptr) return {};
+  std::vector<torch::Tensor> counts = {torch::zeros({group->size()}, torch::kInt64)};
+  counts[0][group->rank()] = local_rows;
+  group->allreduce_sum(counts);
+  const int64_t offset = counts[0].slice(0, 0, group->rank()).sum().item<int64_t>();
+  return modules::RowLayout::span(offset, local_rows, counts[0].sum().item<int64_t>());
+}
+
 }  // namespace utopia::algos

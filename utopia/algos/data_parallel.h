@@ -8,6 +8,8 @@
 
 #include <torch/types.h>
 
+#include "modules/batch_noise.h"
+
 namespace torch::nn {
 class Module;
 }
@@ -28,5 +30,9 @@ void take_first_rank_state(distributed::Group& group,
 // This rank's part of `total` samples: the parts of all ranks add up to `total` and
 // differ by at most one. `total` itself without a group.
 int64_t rank_share(int64_t total, const distributed::Group* group);
+
+// This rank's `local_rows` among all ranks' rows, rank 0's first (one collective); the
+// whole batch without a group.
+modules::RowLayout rank_rows(int64_t local_rows, distributed::Group* group);
 
 }  // namespace utopia::algos

@@ -16,7 +16,7 @@ torch::Tensor truncated_returns(const torch::Tensor& reward, double gamma, int64
 }
 
 ImaginedBatch imagine(WorldModel& wm, modules::PolicyNet& actor, const ImaginationStart& start,
-                      const ImaginationOptions& o, at::Generator& gen) {
+                      const ImaginationOptions& o, const modules::BatchNoise& noise) {
   torch::NoGradGuard no_grad;
   const int64_t s = start.deter.size(0), a = wm->shape().n_actions;
   auto deter = start.deter, stoch = start.stoch, prev = start.prev_action;
@@ -30,13 +30,13 @@ ImaginedBatch imagine(WorldModel& wm, modules::PolicyNet& actor, const Imaginati
     auto unavailable = available.logical_or(none).logical_not();  // none predicted: all allowed
     auto log_probs =
         masked_log_softmax(std::get<0>(actor->forward(in, torch::Tensor())), unavailable);
-    auto u = torch::rand(log_probs.sizes(), gen).clamp(1e-10, 1.0 - 1e-7);
+    auto u = noise.rand(log_probs.sizes().vec()).clamp(1e-10, 1.0 - 1e-7);
     auto action = (log_probs - (-u.log()).log()).argmax(-1);  // Gumbel-max
     auto one_hot = one_hot_actions(action, a);
     auto joint = one_hot.flatten(1);
     auto reward = wm->reward(feat, joint);
     deter = wm->rssm->deter_step(deter, stoch, joint);
-    stoch = wm->rssm->sample(wm->rssm->prior(deter), gen);
+    stoch = wm->rssm->sample(wm->rssm->prior(deter), noise);
     auto next_feat = wm->features(deter, stoch);
     auto terminal = (torch::sigmoid(wm->cont_logit(next_feat)) < 0.5).to(torch::kFloat32);
     feats.push_back(feat);

@@ -8,9 +8,9 @@
 
 #include <cstdint>
 
-#include <ATen/core/Generator.h>
 #include <torch/types.h>
 
+#include "modules/batch_noise.h"
 #include "modules/policy_net.h"
 #include "utopia/algos/model_based/world_model.h"
 
@@ -23,6 +23,7 @@ struct ImaginationStart {
   // The real episode's discounted reward over the `horizon` steps from each start (the
   // diagnostic the imagined return is set against; zero past the episode's end).
   torch::Tensor real_return;  // [S]
+  modules::RowLayout layout;  // where the starts sit among all ranks' (data parallel)
 };
 
 struct ImaginedBatch {
@@ -48,6 +49,6 @@ torch::Tensor truncated_returns(const torch::Tensor& reward, double gamma, int64
 
 ImaginedBatch imagine(WorldModel& world_model, modules::PolicyNet& actor,
                       const ImaginationStart& start, const ImaginationOptions& options,
-                      at::Generator& generator);
+                      const modules::BatchNoise& noise);
 
 }  // namespace utopia::algos

@@ -33,6 +33,11 @@ double ms_since(Clock::time_point start) {
   return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
 }
 
+// A rank may hold no imagination starts (they are drawn over all ranks' candidates).
+double mean_or_zero(const torch::Tensor& x) {
+  return x.numel() == 0 ? 0.0 : x.mean().item<double>();
+}
+
 torch::Tensor blob(const void* data, std::vector<int64_t> sizes, torch::Dtype dtype) {
   return torch::from_blob(const_cast<void*>(data), sizes, torch::TensorOptions().dtype(dtype));
 }
@@ -204,13 +209,27 @@ std::pair<torch::Tensor, torch::Tensor> ModelBased::replay_rows(int64_t max_epis
   return {s.x0.flatten(0, 1).index_select(0, rows), s.context.flatten(0, 1).index_select(0, rows)};
 }
 
-torch::Tensor ModelBased::purify_valid(const Sample& s, at::Generator& generator) {
+void ModelBased::pad_to_steps(Sample& s, int64_t steps) {
+  const int64_t extra = steps - s.data.actions.size(1);
+  if (extra <= 0) return;
+  const auto pad = [extra](torch::Tensor& x) {
+    std::vector<int64_t> shape = x.sizes().vec();
+    shape[1] = extra;
+    x = torch::cat({x, torch::zeros(shape, x.options())}, 1);
+  };
+  for (auto* x :
+       {&s.x0, &s.context, &s.valid, &s.real_return, &s.data.obs, &s.data.state, &s.data.avail,
+        &s.data.actions, &s.data.reward, &s.data.terminated, &s.data.filled, &s.returns})
+    pad(*x);
+}
+
+torch::Tensor ModelBased::purify_valid(const Sample& s, const modules::BatchNoise& noise) {
   const int64_t b = s.x0.size(0), l = s.x0.size(1);
   auto rows = s.valid.flatten().nonzero().squeeze(1);
   auto x0 = s.x0.flatten(0, 1).index_select(0, rows);
   auto ctx = s.context.flatten(0, 1).index_select(0, rows);
   auto out = torch::zeros_like(s.x0.flatten(0, 1));
-  out.index_copy_(0, rows, purifier_->purify(x0, ctx, generator));
+  out.index_copy_(0, rows, purifier_->purify(x0, ctx, noise));
   return out.view({b, l, n_agents_, obs_dim_});
 }
 
@@ -225,13 +244,20 @@ WorldModelBatch ModelBased::world_model_batch(const Sample& s, const torch::Tens
   return w;
 }
 
-torch::Tensor ModelBased::at_most_batch_rows(const torch::Tensor& rows) {
+modules::BatchNoise ModelBased::update_noise(modules::RowLayout layout) {
+  return {update_generator(), std::move(layout)};
+}
+
+modules::PickedRows ModelBased::at_most_batch_rows(const torch::Tensor& rows) {
   // diffusion.batch_rows observation rows = batch_rows / N steps of all agents.
-  const int64_t limit =
-      std::max<int64_t>(1, rank_share(options_.diffusion.batch_rows, group_) / n_agents_);
-  if (rows.size(0) <= limit) return rows;
-  return rows.index_select(
-      0, torch::randperm(rows.size(0), generator_, torch::kInt64).slice(0, 0, limit));
+  const int64_t limit = std::max<int64_t>(1, options_.diffusion.batch_rows / n_agents_);
+  const modules::RowLayout all = rank_rows(rows.size(0), group_);
+  const int64_t total = all.whole() ? rows.size(0) : all.global_rows;
+  if (total <= limit) return {rows, all};
+  auto picked = modules::pick_rows(
+      torch::randperm(total, update_generator(), torch::kInt64).slice(0, 0, limit), all);
+  picked.local = rows.index_select(0, picked.local);
+  return picked;
 }
 
 modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
@@ -243,7 +269,7 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
   g.reward = (s.data.reward / replay_.reward_scale()).flatten();
   g.value_target = (s.returns / replay_.return_scale()).flatten();
   g.mask = s.data.filled.flatten();
-  auto rows = at_most_batch_rows(g.mask.nonzero().squeeze(1));
+  auto rows = at_most_batch_rows(g.mask.nonzero().squeeze(1)).local;
   for (auto* t : {&g.obs, &g.next_obs, &g.joint_action, &g.reward, &g.value_target, &g.mask})
     *t = t->index_select(0, rows);
   return g;
@@ -300,20 +326,27 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
   s.real_return =
       truncated_returns(s.data.reward * s.data.filled, options_.behaviour.ppo.gamma, horizon());
   cut_to_chunks(s);
+  // Data parallel: every draw is made for the global batch (see modules::BatchNoise),
+  // whose sequences are the ranks' in rank order, all padded to one length.
+  if (group_) pad_to_steps(s, group_->max(s.data.actions.size(1)));
+  const modules::RowLayout sequences = rank_rows(s.x0.size(0), group_);
+  const auto valid_rows = s.valid.flatten().nonzero().squeeze(1);
+  const modules::RowLayout valid = rank_rows(valid_rows.size(0), group_);
   auto t0 = Clock::now();
   {
-    auto rows = at_most_batch_rows(s.valid.flatten().nonzero().squeeze(1));
-    auto x0 = s.x0.flatten(0, 1).index_select(0, rows);
-    auto ctx = s.context.flatten(0, 1).index_select(0, rows);
-    for (const auto& [k, v] : purifier_->train_step(x0, ctx, guidance_batch(s), generator_))
+    const modules::PickedRows rows = at_most_batch_rows(valid_rows);
+    auto x0 = s.x0.flatten(0, 1).index_select(0, rows.local);
+    auto ctx = s.context.flatten(0, 1).index_select(0, rows.local);
+    const modules::GuidanceBatch guidance = guidance_batch(s);
+    for (const auto& [k, v] : purifier_->train_step(x0, ctx, guidance, update_noise(rows.layout)))
       m[k] = v;
   }
   m["time/diffusion_guidance_ms"] = ms_since(t0);
   t0 = Clock::now();
-  auto s_hat = purify_valid(s, generator_);
+  auto s_hat = purify_valid(s, update_noise(valid));
   m["time/purify_ms"] = ms_since(t0);
   t0 = Clock::now();
-  WorldModelPass pass = world_model_->pass(world_model_batch(s, s_hat), generator_);
+  WorldModelPass pass = world_model_->pass(world_model_batch(s, s_hat), update_noise(sequences));
   world_model_optimizer_->zero_grad();
   pass.loss.backward();
   if (group_)
@@ -331,9 +364,13 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
     replay_.refresh_context(s.slots, pass.sequence.deter, pass.valid * s.from_start.unsqueeze(1));
     // Imagination starts: non-terminal posterior states, drawn with replacement.
     auto candidates = (pass.valid * pass.cont_target).flatten().nonzero().squeeze(1);
-    auto pick = candidates.index_select(
-        0, torch::randint(0, candidates.size(0), {rank_share(options_.behaviour.starts, group_)},
-                          generator_, torch::kInt64));
+    const modules::RowLayout all = rank_rows(candidates.size(0), group_);
+    const modules::PickedRows picked = modules::pick_rows(
+        torch::randint(0, all.whole() ? candidates.size(0) : all.global_rows,
+                       {options_.behaviour.starts}, update_generator(), torch::kInt64),
+        all);
+    auto pick = candidates.index_select(0, picked.local);
+    starts.layout = picked.layout;
     starts.deter = pass.sequence.deter.flatten(0, 1).index_select(0, pick);
     starts.stoch = pass.sequence.stoch.flatten(0, 1).index_select(0, pick);
     starts.prev_action =
@@ -349,8 +386,8 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
   const auto& b = options_.behaviour;
   auto t0 = Clock::now();
   const int64_t horizon_now = horizon();
-  ImaginedBatch ib =
-      imagine(world_model_, actor_, starts, {horizon_now, b.avail_threshold}, generator_);
+  ImaginedBatch ib = imagine(world_model_, actor_, starts, {horizon_now, b.avail_threshold},
+                             update_noise(starts.layout));
   m["time/imagination_ms"] = ms_since(t0);
   t0 = Clock::now();
   torch::Tensor advantages, returns, old_values, policy_mask;
@@ -362,16 +399,13 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
         gae_advantages(ib.reward, ib.terminated, ib.alive, values, b.ppo.gamma, b.ppo.gae_lambda);
     returns = advantages + values.slice(1, 0, horizon_now);
     value_norm_->update(returns, ib.alive, group_);
-    m["imagination/return"] = (returns.select(1, 0)).mean().item<double>();
-    m["imagination/length"] = ib.alive.sum(1).mean().item<double>();
+    m["imagination/return"] = mean_or_zero(returns.select(1, 0));
+    m["imagination/length"] = mean_or_zero(ib.alive.sum(1));
     m["imagination/reward"] =
         ((ib.reward * ib.alive).sum() / ib.alive.sum().clamp_min(1)).item<double>();
-    m["diagnostics/imagined_return"] =
-        truncated_returns(ib.reward * ib.alive, b.ppo.gamma, horizon_now)
-            .select(1, 0)
-            .mean()
-            .item<double>();
-    m["diagnostics/real_return"] = starts.real_return.mean().item<double>();
+    m["diagnostics/imagined_return"] = mean_or_zero(
+        truncated_returns(ib.reward * ib.alive, b.ppo.gamma, horizon_now).select(1, 0));
+    m["diagnostics/real_return"] = mean_or_zero(starts.real_return);
     returns = value_norm_->normalize(returns);
     old_values = raw.slice(1, 0, horizon_now);
     advantages = masked_normalize(advantages, ib.alive, group_);
@@ -392,15 +426,18 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
   data.old_values = old_values;
   data.returns = returns;
   data.value_mask = ib.alive;
-  // Every rank takes the same number of steps (each is a collective).
-  const int64_t s = ib.actions.size(0);
-  const int64_t groups = ppo ? std::min(b.ppo.num_mini_batch, group_ ? group_->min(s) : s) : 1;
-  // Each epoch a permutation of the starts, cut into `groups` contiguous mini-batches.
+  // Each epoch a permutation of all ranks' starts, cut into `groups` contiguous
+  // mini-batches; a rank trains on its starts in each (every rank takes every step,
+  // each a collective, with none of its own if need be).
+  const int64_t s = starts.layout.whole() ? ib.actions.size(0) : starts.layout.global_rows;
+  const int64_t groups = ppo ? std::min(b.ppo.num_mini_batch, s) : 1;
   auto mini_batches = [&](int64_t /*epoch*/) {
-    auto order = torch::randperm(s, generator_, torch::kInt64);
+    auto order = torch::randperm(s, update_generator(), torch::kInt64);
     std::vector<torch::Tensor> out;
     for (int64_t g = 0; g < groups; ++g)
-      out.push_back(order.slice(0, g * s / groups, (g + 1) * s / groups));
+      out.push_back(
+          modules::pick_rows(order.slice(0, g * s / groups, (g + 1) * s / groups), starts.layout)
+              .local);
     return out;
   };
   PpoUpdateOptions update_options;
@@ -534,6 +571,7 @@ void ModelBased::save(torch::serialize::OutputArchive& archive) const {
   replay_.save(archive);
   write_rng(archive, "rng", rng_);
   archive.write("generator", generator_.get_state());
+  if (group_) archive.write("shared_generator", shared_generator_.get_state());
   for (const auto& [name, value] : counters())
     archive.write(name, torch::tensor(*value, torch::kInt64));
   for (const auto& [name, value] : reals())
@@ -548,6 +586,11 @@ void ModelBased::load(torch::serialize::InputArchive& archive) {
   torch::Tensor state;
   archive.read("generator", state);
   generator_.set_state(state);
+  if (group_) {
+    torch::Tensor shared;
+    archive.read("shared_generator", shared);
+    shared_generator_.set_state(shared);
+  }
   // A fresh tensor per key: reading into a defined tensor set_()s its storage and keeps
   // its dtype.
   for (const auto& [name, field] : counters()) {
@@ -583,6 +626,10 @@ void ModelBased::join(distributed::Group& group) {
   std::vector<const torch::nn::Module*> modules;
   for (const auto& [name, module] : all_modules()) modules.push_back(module);
   take_first_rank_state(group, modules);
+  std::vector<torch::Tensor> state = {generator_.get_state()};
+  distributed::broadcast_from_first(&group, state);
+  shared_generator_ = at::make_generator<at::CPUGeneratorImpl>();
+  shared_generator_.set_state(state[0]);
 }
 
 std::vector<float> ModelBased::parameter_snapshot() const {

@@ -74,11 +74,20 @@ class ModelBased final : public Algorithm {
   Sample sample_batch(const std::vector<int64_t>& slots);
   // Cuts each sequence to world_model.sequence_length steps (see WorldModelConfig).
   void cut_to_chunks(Sample& s);
-  torch::Tensor purify_valid(const Sample& s, at::Generator& generator);  // [B, T+1, N, O]
+  // Zero steps appended to every sequence up to `steps` (data parallel: every rank's
+  // draws for a batch then have one shape).
+  static void pad_to_steps(Sample& s, int64_t steps);
+  // [B, T+1, N, O]; the noise's rows are the valid steps.
+  torch::Tensor purify_valid(const Sample& s, const modules::BatchNoise& noise);
   WorldModelBatch world_model_batch(const Sample& s, const torch::Tensor& s_hat) const;
   modules::GuidanceBatch guidance_batch(const Sample& s);
-  // A random subset of `rows` (indices of steps) of at most diffusion.batch_rows / N.
-  torch::Tensor at_most_batch_rows(const torch::Tensor& rows);
+  // A random subset of `rows` (indices of steps) of at most diffusion.batch_rows / N over
+  // all ranks: this rank's part, and where it sits in the subset.
+  modules::PickedRows at_most_batch_rows(const torch::Tensor& rows);
+  // The generator of the update draws (every rank's in the same state when data
+  // parallel), over rows laid out as `layout`.
+  modules::BatchNoise update_noise(modules::RowLayout layout);
+  at::Generator& update_generator() { return group_ ? shared_generator_ : generator_; }
   MetricRow model_update(ImaginationStart& starts);
   MetricRow behaviour_update(const ImaginationStart& starts);
   // The newest episodes (not yet trained on) as a held-out set: the world model's loss per
@@ -103,6 +112,9 @@ class ModelBased final : public Algorithm {
   std::unique_ptr<torch::optim::Adam> world_model_optimizer_, actor_optimizer_, critic_optimizer_;
   std::mt19937_64 rng_;      // acting, replay sampling
   at::Generator generator_;  // every torch sampling op of training and exploring
+  // Data parallel: the update draws, made for the global batch (modules::BatchNoise).
+  // Rank 0's generator_ state at join(); generator_ stays this rank's own (acting).
+  at::Generator shared_generator_;
   // Greedy acting draws its diffusion and latent noise from a generator reseeded at every
   // begin_episodes(): evaluation is a function of the parameters alone and leaves the
   // training generator untouched.

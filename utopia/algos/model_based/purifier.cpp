@@ -57,14 +57,14 @@ torch::Tensor Purifier::context(const torch::Tensor& prev_action_one_hot,
 }
 
 torch::Tensor Purifier::purify(const torch::Tensor& x0, const torch::Tensor& context,
-                               at::Generator& generator, int64_t /*purify_from*/, double /*scale*/,
-                               bool /*exact*/) {
-  return purify(x0, context, generator);
+                               const modules::BatchNoise& noise, int64_t /*purify_from*/,
+                               double /*scale*/, bool /*exact*/) {
+  return purify(x0, context, noise);
 }
 
 MetricRow Purifier::train_step(const torch::Tensor& /*x0*/, const torch::Tensor& /*context*/,
                                const modules::GuidanceBatch& /*guidance*/,
-                               at::Generator& /*generator*/) {
+                               const modules::BatchNoise& /*noise*/) {
   return {};
 }
 
@@ -73,7 +73,7 @@ std::vector<std::pair<std::string, torch::nn::Module*>> Purifier::modules() {
 }
 
 torch::Tensor IdentityPurifier::purify(const torch::Tensor& x0, const torch::Tensor& /*context*/,
-                                       at::Generator& /*generator*/) {
+                                       const modules::BatchNoise& /*noise*/) {
   return x0;
 }
 
@@ -88,17 +88,19 @@ VaePurifier::VaePurifier(const ModelBasedOptions& options, PurifierShape shape)
 }
 
 torch::Tensor VaePurifier::purify(const torch::Tensor& x0, const torch::Tensor& /*context*/,
-                                  at::Generator& /*generator*/) {
+                                  const modules::BatchNoise& /*noise*/) {
   torch::NoGradGuard no_grad;
   return decoder_->forward(encoder_->forward(x0).chunk(2, -1)[0]);
 }
 
 MetricRow VaePurifier::train_step(const torch::Tensor& x0, const torch::Tensor& /*context*/,
-                                  const modules::GuidanceBatch& /*guidance*/, at::Generator& gen) {
+                                  const modules::GuidanceBatch& /*guidance*/,
+                                  const modules::BatchNoise& noise) {
   auto rows = x0.reshape({x0.size(0) * x0.size(1), x0.size(2)});
   auto stats = encoder_->forward(rows).chunk(2, 1);
   auto log_var = stats[1].clamp(-10.0, 10.0);
-  auto z = stats[0] + (0.5 * log_var).exp() * torch::randn(stats[0].sizes(), gen, rows.options());
+  auto z =
+      stats[0] + (0.5 * log_var).exp() * noise.per_row(x0.size(1)).randn(stats[0].sizes().vec());
   auto recon = (decoder_->forward(z) - rows).pow(2).sum(1).mean();
   auto kl = (0.5 * (stats[0].pow(2) + log_var.exp() - 1 - log_var)).sum(1).mean();
   auto loss = recon + options_.vae_beta * kl;
@@ -139,20 +141,21 @@ torch::Tensor DiffusionPurifier::noise_weight(int64_t rows) const {
 }
 
 torch::Tensor DiffusionPurifier::purify(const torch::Tensor& x0, const torch::Tensor& context,
-                                        at::Generator& generator) {
-  return purify(x0, context, generator, options_.diffusion.purify_from, guidance_scale(),
+                                        const modules::BatchNoise& noise) {
+  return purify(x0, context, noise, options_.diffusion.purify_from, guidance_scale(),
                 exact_guidance());
 }
 
 torch::Tensor DiffusionPurifier::purify(const torch::Tensor& x0, const torch::Tensor& context,
-                                        at::Generator& generator, int64_t purify_from, double scale,
-                                        bool exact) {
+                                        const modules::BatchNoise& noise, int64_t purify_from,
+                                        double scale, bool exact) {
   torch::NoGradGuard no_grad;
   const int64_t r = x0.size(0), n = x0.size(1), o = x0.size(2);
   auto rows = x0.reshape({r * n, o});
   auto ctx = context.reshape({r * n, context.size(2)});
   auto nw = noise_weight(r);
-  auto eps = torch::randn(rows.sizes(), generator, rows.options());
+  const modules::BatchNoise agent_rows = noise.per_row(n);
+  auto eps = agent_rows.randn(rows.sizes().vec());
   auto start = torch::full({r * n}, purify_from, torch::kInt64);
   auto x = schedule_.q_sample(rows, start, eps);
   modules::GuidedSamplingOptions g;
@@ -163,18 +166,19 @@ torch::Tensor DiffusionPurifier::purify(const torch::Tensor& x0, const torch::Te
   auto eps_fn = [&](const torch::Tensor& xd, int64_t d) {
     return denoiser_->forward(xd, torch::full({xd.size(0)}, d, torch::kInt64), ctx);
   };
-  x = modules::guided_reverse(schedule_, eps_fn, x, purify_from, nw, g, generator);
+  x = modules::guided_reverse(schedule_, eps_fn, x, purify_from, nw, g, agent_rows);
   return x.view({r, n, o});
 }
 
 MetricRow DiffusionPurifier::train_step(const torch::Tensor& x0, const torch::Tensor& context,
                                         const modules::GuidanceBatch& /*guidance*/,
-                                        at::Generator& gen) {
+                                        const modules::BatchNoise& noise) {
   const int64_t r = x0.size(0), n = x0.size(1), o = x0.size(2);
   auto rows = x0.reshape({r * n, o});
   auto ctx = context.reshape({r * n, context.size(2)});
-  auto d = torch::randint(1, schedule_.steps() + 1, {r * n}, gen, torch::kInt64);
-  auto eps = torch::randn(rows.sizes(), gen, rows.options());
+  const modules::BatchNoise agent_rows = noise.per_row(n);
+  auto d = agent_rows.randint(1, schedule_.steps() + 1, {r * n});
+  auto eps = agent_rows.randn(rows.sizes().vec());
   auto predicted = denoiser_->forward(schedule_.q_sample(rows, d, eps), d, ctx);
   auto loss = (predicted - eps).pow(2).sum(1).mean();
   denoiser_optimizer_->zero_grad();
@@ -217,8 +221,8 @@ torch::Tensor GuidedDiffusionPurifier::noise_weight(int64_t rows) const {
 
 MetricRow GuidedDiffusionPurifier::train_step(const torch::Tensor& x0, const torch::Tensor& context,
                                               const modules::GuidanceBatch& guidance,
-                                              at::Generator& gen) {
-  MetricRow m = DiffusionPurifier::train_step(x0, context, guidance, gen);
+                                              const modules::BatchNoise& noise) {
+  MetricRow m = DiffusionPurifier::train_step(x0, context, guidance, noise);
   auto losses = guidance_->losses(guidance);
   // Both backward passes before either step: the split's graph holds the predictors'
   // weights, which a step would modify in place.

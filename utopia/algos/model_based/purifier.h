@@ -13,9 +13,9 @@
 #include <utility>
 #include <vector>
 
-#include <ATen/core/Generator.h>
 #include <torch/nn/module.h>
 #include <torch/optim/adam.h>
+#include "modules/batch_noise.h"
 
 #include "modules/diffusion_schedule.h"
 #include "modules/guidance_model.h"
@@ -62,17 +62,18 @@ class Purifier {
                         const torch::Tensor& global) const;
   // x0 [R, N, O] normalised -> purified [R, N, O] (no gradients).
   virtual torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
-                               at::Generator& generator) = 0;
+                               const modules::BatchNoise& noise) = 0;
   // The same with an explicit starting noise step, guidance scale and step rule
   // (inspect-filter sweeps); kinds without diffusion ignore them.
   virtual torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
-                               at::Generator& generator, int64_t purify_from, double scale,
+                               const modules::BatchNoise& noise, int64_t purify_from, double scale,
                                bool exact);
   virtual double guidance_scale() const { return 0.0; }
   virtual bool exact_guidance() const { return false; }
   // One step of the kind's own losses on rows x0 [R, N, O] (none for identity).
   virtual MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
-                               const modules::GuidanceBatch& guidance, at::Generator& generator);
+                               const modules::GuidanceBatch& guidance,
+                               const modules::BatchNoise& noise);
   // The names train_step() reports.
   virtual std::vector<std::string> metric_names() const { return {}; }
   // [N, O, 3] split weights (w_x, w_y, w_z), detached; undefined without guidance.
@@ -98,7 +99,7 @@ class IdentityPurifier final : public Purifier {
   using Purifier::Purifier;
   using Purifier::purify;
   torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
-                       at::Generator& generator) override;
+                       const modules::BatchNoise& noise) override;
 };
 
 // The reconstruction from the mean latent of a VAE shared by agents (Table 1's ablation).
@@ -107,9 +108,10 @@ class VaePurifier final : public Purifier {
   VaePurifier(const ModelBasedOptions& options, PurifierShape shape);
   using Purifier::purify;
   torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
-                       at::Generator& generator) override;
+                       const modules::BatchNoise& noise) override;
   MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
-                       const modules::GuidanceBatch& guidance, at::Generator& generator) override;
+                       const modules::GuidanceBatch& guidance,
+                       const modules::BatchNoise& noise) override;
   std::vector<std::string> metric_names() const override { return {"diffusion/loss"}; }
   std::vector<std::pair<std::string, torch::nn::Module*>> modules() override;
   std::vector<std::pair<std::string, torch::optim::Optimizer*>> optimizers() override;
@@ -125,12 +127,13 @@ class DiffusionPurifier : public Purifier {
  public:
   DiffusionPurifier(const ModelBasedOptions& options, PurifierShape shape);
   torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
-                       at::Generator& generator) override;
+                       const modules::BatchNoise& noise) override;
   torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
-                       at::Generator& generator, int64_t purify_from, double scale,
+                       const modules::BatchNoise& noise, int64_t purify_from, double scale,
                        bool exact) override;
   MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
-                       const modules::GuidanceBatch& guidance, at::Generator& generator) override;
+                       const modules::GuidanceBatch& guidance,
+                       const modules::BatchNoise& noise) override;
   std::vector<std::string> metric_names() const override { return {"diffusion/loss"}; }
   std::vector<std::pair<std::string, torch::nn::Module*>> modules() override;
   std::vector<std::pair<std::string, torch::optim::Optimizer*>> optimizers() override;
@@ -154,7 +157,8 @@ class GuidedDiffusionPurifier final : public DiffusionPurifier {
   double guidance_scale() const override { return options_.guidance.scale; }
   bool exact_guidance() const override { return options_.guidance.step == GuidanceStep::exact; }
   MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
-                       const modules::GuidanceBatch& guidance, at::Generator& generator) override;
+                       const modules::GuidanceBatch& guidance,
+                       const modules::BatchNoise& noise) override;
   std::vector<std::string> metric_names() const override;
   torch::Tensor split_weights() const override;
   std::vector<std::pair<std::string, torch::nn::Module*>> modules() override;

@@ -99,7 +99,7 @@ torch::Tensor previous_joint_action(const torch::Tensor& actions) {
 }
 }  // namespace
 
-WorldModelPass WorldModelImpl::pass(const WorldModelBatch& b, at::Generator& gen) {
+WorldModelPass WorldModelImpl::pass(const WorldModelBatch& b, const modules::BatchNoise& noise) {
   WorldModelPass out;
   const int64_t batch = b.s_hat.size(0);
   auto ones = torch::ones({batch, 1});
@@ -107,7 +107,7 @@ WorldModelPass WorldModelImpl::pass(const WorldModelBatch& b, at::Generator& gen
   out.cont_target = torch::cat({ones, 1 - b.terminated}, 1);
   out.prev_action = previous_joint_action(b.actions);
 
-  auto seq = rssm->observe(embed(b.s_hat), out.prev_action, gen);
+  auto seq = rssm->observe(embed(b.s_hat), out.prev_action, noise);
   auto feat = features(seq.deter, seq.stoch);  // [B, T+1, F]
   const int64_t steps = b.actions.size(1);
 
@@ -142,12 +142,12 @@ WorldModelPass WorldModelImpl::pass(const WorldModelBatch& b, at::Generator& gen
   return out;
 }
 
-double WorldModelImpl::one_step_error(const WorldModelBatch& b, at::Generator& gen) {
+double WorldModelImpl::one_step_error(const WorldModelBatch& b, const modules::BatchNoise& noise) {
   torch::NoGradGuard no_grad;
   const int64_t batch = b.s_hat.size(0);
   auto valid = torch::cat({torch::ones({batch, 1}), b.filled}, 1);
-  auto seq = rssm->observe(embed(b.s_hat), previous_joint_action(b.actions), gen);
-  auto prior_stoch = rssm->sample(rssm->prior(seq.deter), gen);
+  auto seq = rssm->observe(embed(b.s_hat), previous_joint_action(b.actions), noise);
+  auto prior_stoch = rssm->sample(rssm->prior(seq.deter), noise);
   auto predicted = decode(features(seq.deter, prior_stoch));
   auto mask = valid.slice(1, 1).unsqueeze(2).unsqueeze(3);
   auto target = b.s_hat.slice(1, 1);

@@ -8,8 +8,8 @@
 
 #include <cstdint>
 
-#include <ATen/core/Generator.h>
 #include <torch/nn/module.h>
+#include "modules/batch_noise.h"
 
 #include "modules/agent_head.h"
 #include "modules/mlp.h"
@@ -57,10 +57,10 @@ class WorldModelImpl : public torch::nn::Module {
   // [..., F], own last action one-hot [..., N, A] -> logits [..., N, A]
   torch::Tensor avail_logits(const torch::Tensor& features, const torch::Tensor& prev_action);
 
-  WorldModelPass pass(const WorldModelBatch& batch, at::Generator& generator);
+  WorldModelPass pass(const WorldModelBatch& batch, const modules::BatchNoise& noise);
   // Held-out one-step error: decoder output from the prior (before seeing step t)
   // against s^_t, mean squared error over the variance of s^, t >= 1.
-  double one_step_error(const WorldModelBatch& batch, at::Generator& generator);
+  double one_step_error(const WorldModelBatch& batch, const modules::BatchNoise& noise);
 
   modules::Rssm rssm{nullptr};
   const WorldModelShape& shape() const { return shape_; }
