@@ -175,6 +175,27 @@ TEST_CASE("diagnostics: UTOPIA logs its split weights per feature group", "[algo
   REQUIRE(x > z);
 }
 
+TEST_CASE("the split stays at its initial weights through guidance.split_warmup updates",
+          "[algos][diagnostics]") {
+  // Initial logits (2, 0, 0): w_x = e^2 / (e^2 + 2), w_y = w_z = 1 / (e^2 + 2).
+  const double e2 = std::exp(2.0), initial_x = e2 / (e2 + 2.0), initial_z = 1.0 / (e2 + 2.0);
+  const auto last_split = [](int64_t warmup) {
+    torch::manual_seed(4);
+    algos::ModelBasedOptions o = small_options(16);
+    o.behaviour.starts = 16;
+    o.model_updates_per_step = 0.25;  // 4 world-model updates (16 steps) in the batch
+    o.behaviour_updates_per_step = 0.25;
+    o.guidance.split_warmup = warmup;
+    CountdownRun run(o, 1);
+    return run.train_one_batch().back();
+  };
+  const MetricRow held = last_split(1000);
+  REQUIRE(held.at("split/task/w_x") == Approx(initial_x).epsilon(1e-6));
+  REQUIRE(held.at("split/task/w_z") == Approx(initial_z).epsilon(1e-6));
+  const MetricRow trained = last_split(0);
+  REQUIRE(std::abs(trained.at("split/task/w_x") - initial_x) > 1e-3);
+}
+
 TEST_CASE("sequence chunks: offsets cover every step, cuts keep each row's window",
           "[algos][world_model]") {
   std::mt19937_64 rng(5);

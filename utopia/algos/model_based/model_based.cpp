@@ -338,7 +338,8 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
     auto x0 = s.x0.flatten(0, 1).index_select(0, rows.local);
     auto ctx = s.context.flatten(0, 1).index_select(0, rows.local);
     const modules::GuidanceBatch guidance = guidance_batch(s);
-    for (const auto& [k, v] : purifier_->train_step(x0, ctx, guidance, update_noise(rows.layout)))
+    for (const auto& [k, v] :
+         purifier_->train_step(x0, ctx, guidance, update_noise(rows.layout), model_updates_))
       m[k] = v;
   }
   m["time/diffusion_guidance_ms"] = ms_since(t0);

@@ -72,6 +72,7 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   o.guidance.hidden = g.integer("hidden", o.guidance.hidden, 1, 4096);
   o.guidance.lr = g.real("lr", o.guidance.lr, 1e-8, 1.0);
   o.guidance.split_lr = g.real("split_lr", o.guidance.split_lr, 1e-8, 10.0);
+  o.guidance.split_warmup = g.integer("split_warmup", o.guidance.split_warmup, 0);
 
   auto w = c.section("world_model");
   auto& m = o.world_model;

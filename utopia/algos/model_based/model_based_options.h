@@ -62,8 +62,9 @@ struct GuidanceConfig {
   GuidanceStep step = GuidanceStep::first_order;
   double beta = 1e-2;  // bottleneck on sum_f w_x[f]
   int64_t hidden = 128;
-  double lr = 1e-3;        // predictors
-  double split_lr = 1e-2;  // split logits
+  double lr = 1e-3;          // predictors
+  double split_lr = 1e-2;    // split logits
+  int64_t split_warmup = 0;  // world-model updates that train the predictors before the split
 };
 
 struct WorldModelConfig {

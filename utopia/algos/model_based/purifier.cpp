@@ -64,7 +64,7 @@ torch::Tensor Purifier::purify(const torch::Tensor& x0, const torch::Tensor& con
 
 MetricRow Purifier::train_step(const torch::Tensor& /*x0*/, const torch::Tensor& /*context*/,
                                const modules::GuidanceBatch& /*guidance*/,
-                               const modules::BatchNoise& /*noise*/) {
+                               const modules::BatchNoise& /*noise*/, int64_t /*update*/) {
   return {};
 }
 
@@ -95,7 +95,7 @@ torch::Tensor VaePurifier::purify(const torch::Tensor& x0, const torch::Tensor& 
 
 MetricRow VaePurifier::train_step(const torch::Tensor& x0, const torch::Tensor& /*context*/,
                                   const modules::GuidanceBatch& /*guidance*/,
-                                  const modules::BatchNoise& noise) {
+                                  const modules::BatchNoise& noise, int64_t /*update*/) {
   auto rows = x0.reshape({x0.size(0) * x0.size(1), x0.size(2)});
   auto stats = encoder_->forward(rows).chunk(2, 1);
   auto log_var = stats[1].clamp(-10.0, 10.0);
@@ -172,7 +172,7 @@ torch::Tensor DiffusionPurifier::purify(const torch::Tensor& x0, const torch::Te
 
 MetricRow DiffusionPurifier::train_step(const torch::Tensor& x0, const torch::Tensor& context,
                                         const modules::GuidanceBatch& /*guidance*/,
-                                        const modules::BatchNoise& noise) {
+                                        const modules::BatchNoise& noise, int64_t /*update*/) {
   const int64_t r = x0.size(0), n = x0.size(1), o = x0.size(2);
   auto rows = x0.reshape({r * n, o});
   auto ctx = context.reshape({r * n, context.size(2)});
@@ -221,21 +221,27 @@ torch::Tensor GuidedDiffusionPurifier::noise_weight(int64_t rows) const {
 
 MetricRow GuidedDiffusionPurifier::train_step(const torch::Tensor& x0, const torch::Tensor& context,
                                               const modules::GuidanceBatch& guidance,
-                                              const modules::BatchNoise& noise) {
-  MetricRow m = DiffusionPurifier::train_step(x0, context, guidance, noise);
+                                              const modules::BatchNoise& noise, int64_t update) {
+  MetricRow m = DiffusionPurifier::train_step(x0, context, guidance, noise, update);
   auto losses = guidance_->losses(guidance);
+  // Until the predictors have had split_warmup updates the split stays where it started:
+  // trained against untrained R and V, whose outputs ignore every feature, the
+  // bottleneck would push the task's features out of x before they could count.
+  const bool train_split = update >= options_.guidance.split_warmup;
   // Both backward passes before either step: the split's graph holds the predictors'
   // weights, which a step would modify in place.
   split_optimizer_->zero_grad();
-  losses.split.backward();
+  if (train_split) losses.split.backward();
   predictor_optimizer_->zero_grad();  // the split loss must not train the predictors
   losses.predictors.backward();
   if (group_) {
     const double rows = guidance.mask.sum().item<double>();
-    distributed::average_gradients(
-        group_, {{guidance_->split_parameters(), rows}, {guidance_->predictor_parameters(), rows}});
+    std::vector<distributed::GradientShare> shares;
+    if (train_split) shares.push_back({guidance_->split_parameters(), rows});
+    shares.push_back({guidance_->predictor_parameters(), rows});
+    distributed::average_gradients(group_, shares);
   }
-  split_optimizer_->step();
+  if (train_split) split_optimizer_->step();
   predictor_optimizer_->step();
   m["guidance/transition_loss"] = losses.transition;
   m["guidance/reward_loss"] = losses.reward;

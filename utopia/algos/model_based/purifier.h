@@ -70,10 +70,11 @@ class Purifier {
                                bool exact);
   virtual double guidance_scale() const { return 0.0; }
   virtual bool exact_guidance() const { return false; }
-  // One step of the kind's own losses on rows x0 [R, N, O] (none for identity).
+  // One step of the kind's own losses on rows x0 [R, N, O] (none for identity), in the
+  // world-model update counted `update` from 0 (schedules count from it).
   virtual MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
                                const modules::GuidanceBatch& guidance,
-                               const modules::BatchNoise& noise);
+                               const modules::BatchNoise& noise, int64_t update);
   // The names train_step() reports.
   virtual std::vector<std::string> metric_names() const { return {}; }
   // [N, O, 3] split weights (w_x, w_y, w_z), detached; undefined without guidance.
@@ -110,8 +111,8 @@ class VaePurifier final : public Purifier {
   torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
                        const modules::BatchNoise& noise) override;
   MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
-                       const modules::GuidanceBatch& guidance,
-                       const modules::BatchNoise& noise) override;
+                       const modules::GuidanceBatch& guidance, const modules::BatchNoise& noise,
+                       int64_t update) override;
   std::vector<std::string> metric_names() const override { return {"diffusion/loss"}; }
   std::vector<std::pair<std::string, torch::nn::Module*>> modules() override;
   std::vector<std::pair<std::string, torch::optim::Optimizer*>> optimizers() override;
@@ -132,8 +133,8 @@ class DiffusionPurifier : public Purifier {
                        const modules::BatchNoise& noise, int64_t purify_from, double scale,
                        bool exact) override;
   MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
-                       const modules::GuidanceBatch& guidance,
-                       const modules::BatchNoise& noise) override;
+                       const modules::GuidanceBatch& guidance, const modules::BatchNoise& noise,
+                       int64_t update) override;
   std::vector<std::string> metric_names() const override { return {"diffusion/loss"}; }
   std::vector<std::pair<std::string, torch::nn::Module*>> modules() override;
   std::vector<std::pair<std::string, torch::optim::Optimizer*>> optimizers() override;
@@ -157,8 +158,8 @@ class GuidedDiffusionPurifier final : public DiffusionPurifier {
   double guidance_scale() const override { return options_.guidance.scale; }
   bool exact_guidance() const override { return options_.guidance.step == GuidanceStep::exact; }
   MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
-                       const modules::GuidanceBatch& guidance,
-                       const modules::BatchNoise& noise) override;
+                       const modules::GuidanceBatch& guidance, const modules::BatchNoise& noise,
+                       int64_t update) override;
   std::vector<std::string> metric_names() const override;
   torch::Tensor split_weights() const override;
   std::vector<std::pair<std::string, torch::nn::Module*>> modules() override;
