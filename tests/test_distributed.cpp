@@ -268,6 +268,12 @@ TEST_CASE("UTOPIA on 2 ranks takes the steps one process takes on the same globa
   const ParameterDifference later = two_ranks_against_one(x, episodes, 3);
   CHECK(later.share_above_1e6 < 0.005);
   CHECK(later.largest < 1e-4);
+  // One start in all: one rank imagines nothing and steps PPO with weight 0 (what most
+  // ranks do when W exceeds the starts); the steps stay those of one process.
+  x.config["algo"]["behaviour"]["starts"] = 1;
+  x.config["algo"]["behaviour"]["num_mini_batch"] = 1;
+  auto one_start = runner::parse_experiment(x.config, "utopia");
+  CHECK(two_ranks_against_one(one_start, episodes, 1).largest < 1e-5);
 }
 
 TEST_CASE("a rank that leaves makes the other's collective fail, naming it", "[distributed]") {
