@@ -48,8 +48,6 @@ class BatchNoise {
                         int64_t row_dim = 0) const;
 
   BatchNoise per_row(int64_t n) const { return {*generator_, layout_.per_row(n)}; }
-  const RowLayout& layout() const { return layout_; }
-  at::Generator& generator() const { return *generator_; }
 
  private:
   std::vector<int64_t> global_shape(std::vector<int64_t> shape, int64_t row_dim) const;

@@ -52,15 +52,15 @@ LatentStats RssmImpl::posterior(const torch::Tensor& deter, const torch::Tensor&
   return latent_stats(posterior_->forward(torch::cat({deter, embed}, -1)), options_);
 }
 
-torch::Tensor RssmImpl::noise(std::vector<int64_t> shape, const BatchNoise& noise,
+torch::Tensor RssmImpl::noise(std::vector<int64_t> shape, const BatchNoise& batch_noise,
                               int64_t row_dim) const {
   if (options_.gaussian) {
     shape.push_back(options_.gaussian_dim);
-    return noise.randn(shape, row_dim);
+    return batch_noise.randn(shape, row_dim);
   }
   shape.push_back(options_.groups);
   shape.push_back(options_.classes);
-  auto u = noise.rand(shape, row_dim).clamp(1e-10, 1.0 - 1e-7);
+  auto u = batch_noise.rand(shape, row_dim).clamp(1e-10, 1.0 - 1e-7);
   return -(-u.log()).log();  // Gumbel(0, 1)
 }
 
