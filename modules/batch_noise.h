@@ -20,6 +20,8 @@ struct RowLayout {
   torch::Tensor rows;        // [local rows] int64 positions in the global batch, in order
 
   bool whole() const { return global_rows < 0; }
+  // The global batch's rows, given this process's count.
+  int64_t total(int64_t local_rows) const { return whole() ? local_rows : global_rows; }
   // Rows [offset, offset + count) of `global_rows`.
   static RowLayout span(int64_t offset, int64_t count, int64_t global_rows);
   // Each row as `n` consecutive rows (a row of N agents as N agent rows).

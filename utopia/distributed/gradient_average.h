@@ -19,9 +19,9 @@ class Group;
 // compute it; a rank with no samples passes weight 0 (its gradient is ignored). A
 // parameter without a gradient counts as a zero one. No-op when `group` is null.
 //
-// Not overlapped with the backward pass: a parameter's gradient becomes ready in an
-// order that depends on the rank's sequence lengths, and Gloo needs the collectives in
-// one order on every rank.
+// Not overlapped with the backward pass: that takes a hook per parameter and a
+// communication thread launching buckets in one fixed order on every rank, and with
+// one LibTorch thread per rank on 2 cores there is no idle core for it (README).
 void average_gradients(Group* group, const std::vector<torch::Tensor>& parameters,
                        double weight = 1.0);
 

@@ -248,14 +248,14 @@ modules::BatchNoise ModelBased::update_noise(modules::RowLayout layout) {
   return {update_generator(), std::move(layout)};
 }
 
-modules::PickedRows ModelBased::at_most_batch_rows(const torch::Tensor& rows) {
+modules::PickedRows ModelBased::at_most_batch_rows(const torch::Tensor& rows,
+                                                   const modules::RowLayout& layout) {
   // diffusion.batch_rows observation rows = batch_rows / N steps of all agents.
   const int64_t limit = std::max<int64_t>(1, options_.diffusion.batch_rows / n_agents_);
-  const modules::RowLayout all = rank_rows(rows.size(0), group_);
-  const int64_t total = all.whole() ? rows.size(0) : all.global_rows;
-  if (total <= limit) return {rows, all};
+  const int64_t total = layout.total(rows.size(0));
+  if (total <= limit) return {rows, layout};
   auto picked = modules::pick_rows(
-      torch::randperm(total, update_generator(), torch::kInt64).slice(0, 0, limit), all);
+      torch::randperm(total, update_generator(), torch::kInt64).slice(0, 0, limit), layout);
   picked.local = rows.index_select(0, picked.local);
   return picked;
 }
@@ -269,7 +269,8 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
   g.reward = (s.data.reward / replay_.reward_scale()).flatten();
   g.value_target = (s.returns / replay_.return_scale()).flatten();
   g.mask = s.data.filled.flatten();
-  auto rows = at_most_batch_rows(g.mask.nonzero().squeeze(1)).local;
+  const auto filled = g.mask.nonzero().squeeze(1);
+  auto rows = at_most_batch_rows(filled, rank_rows(filled.size(0), group_)).local;
   for (auto* t : {&g.obs, &g.next_obs, &g.joint_action, &g.reward, &g.value_target, &g.mask})
     *t = t->index_select(0, rows);
   return g;
@@ -334,7 +335,7 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
   const modules::RowLayout valid = rank_rows(valid_rows.size(0), group_);
   auto t0 = Clock::now();
   {
-    const modules::PickedRows rows = at_most_batch_rows(valid_rows);
+    const modules::PickedRows rows = at_most_batch_rows(valid_rows, valid);
     auto x0 = s.x0.flatten(0, 1).index_select(0, rows.local);
     auto ctx = s.context.flatten(0, 1).index_select(0, rows.local);
     const modules::GuidanceBatch guidance = guidance_batch(s);
@@ -367,8 +368,8 @@ MetricRow ModelBased::model_update(ImaginationStart& starts) {
     auto candidates = (pass.valid * pass.cont_target).flatten().nonzero().squeeze(1);
     const modules::RowLayout all = rank_rows(candidates.size(0), group_);
     const modules::PickedRows picked = modules::pick_rows(
-        torch::randint(0, all.whole() ? candidates.size(0) : all.global_rows,
-                       {options_.behaviour.starts}, update_generator(), torch::kInt64),
+        torch::randint(0, all.total(candidates.size(0)), {options_.behaviour.starts},
+                       update_generator(), torch::kInt64),
         all);
     auto pick = candidates.index_select(0, picked.local);
     starts.layout = picked.layout;
@@ -430,7 +431,7 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
   // Each epoch a permutation of all ranks' starts, cut into `groups` contiguous
   // mini-batches; a rank trains on its starts in each (every rank takes every step,
   // each a collective, with none of its own if need be).
-  const int64_t s = starts.layout.whole() ? ib.actions.size(0) : starts.layout.global_rows;
+  const int64_t s = starts.layout.total(ib.actions.size(0));
   const int64_t groups = ppo ? std::min(b.ppo.num_mini_batch, s) : 1;
   auto mini_batches = [&](int64_t /*epoch*/) {
     auto order = torch::randperm(s, update_generator(), torch::kInt64);

@@ -81,9 +81,11 @@ class ModelBased final : public Algorithm {
   torch::Tensor purify_valid(const Sample& s, const modules::BatchNoise& noise);
   WorldModelBatch world_model_batch(const Sample& s, const torch::Tensor& s_hat) const;
   modules::GuidanceBatch guidance_batch(const Sample& s);
-  // A random subset of `rows` (indices of steps) of at most diffusion.batch_rows / N over
-  // all ranks: this rank's part, and where it sits in the subset.
-  modules::PickedRows at_most_batch_rows(const torch::Tensor& rows);
+  // A random subset of `rows` (indices of steps, laid out among the ranks' as `layout`)
+  // of at most diffusion.batch_rows / N over all ranks: this rank's part, and where it
+  // sits in the subset.
+  modules::PickedRows at_most_batch_rows(const torch::Tensor& rows,
+                                         const modules::RowLayout& layout);
   // The generator of the update draws (every rank's in the same state when data
   // parallel), over rows laid out as `layout`.
   modules::BatchNoise update_noise(modules::RowLayout layout);
