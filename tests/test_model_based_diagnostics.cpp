@@ -10,6 +10,7 @@
 #include <catch2/catch.hpp>
 
 #include "envs/env.h"
+#include "modules/agent_id.h"
 #include "utopia/algos/model_based/imagination.h"
 #include "utopia/algos/model_based/model_based.h"
 #include "utopia/algos/model_based/sequence_chunks.h"
@@ -194,6 +195,31 @@ TEST_CASE("the split stays at its initial weights through guidance.split_warmup 
   REQUIRE(held.at("split/task/w_z") == Approx(initial_z).epsilon(1e-6));
   const MetricRow trained = last_split(0);
   REQUIRE(std::abs(trained.at("split/task/w_x") - initial_x) > 1e-3);
+}
+
+TEST_CASE("behaviour.actor_input decoded: the actor acts on the decoder's output",
+          "[algos][diagnostics]") {
+  // With the decoder's parameters zeroed its output is 0 for every agent and step, so the
+  // greedy joint action is the actor's on (0, id_i) at every step, whatever the agents see.
+  torch::manual_seed(6);
+  algos::ModelBasedOptions o = small_options(16);
+  o.behaviour.actor_input = algos::ActorInput::decoded;
+  CountdownRun run(o, 1);
+  {
+    torch::NoGradGuard no_grad;
+    for (auto& item : run.learner.world_model()->named_parameters())
+      if (item.key().rfind("decoder", 0) == 0) item.value().zero_();
+  }
+  auto zeros = torch::zeros({1, 2, CountdownEnv::kSteps + 1});
+  auto logits =
+      std::get<0>(run.learner.actor()->forward(modules::append_agent_id(zeros), torch::Tensor()));
+  auto expected = logits.argmax(-1).view({2});
+  data::EpisodeBatch batch;
+  run.runner.run(run.learner, 0, /*explore=*/false, &batch);
+  REQUIRE(batch.length[0] == CountdownEnv::kSteps);
+  for (int t = 0; t < CountdownEnv::kSteps; ++t)
+    for (int i = 0; i < 2; ++i)
+      REQUIRE(batch.actions[static_cast<size_t>(2 * t + i)] == expected[i].item<int64_t>());
 }
 
 TEST_CASE("sequence chunks: offsets cover every step, cuts keep each row's window",

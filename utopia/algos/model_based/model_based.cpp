@@ -142,8 +142,11 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
     std::vector<float> uniform(static_cast<size_t>(e * n * n_actions_), 0.0f);
     choose_masked_actions(uniform.data(), avail, e * n, n_actions_, true, rng_, probs_, actions);
   } else {
+    auto seen = options_.behaviour.actor_input == ActorInput::decoded
+                    ? world_model_->decode(world_model_->features(deter_, stoch_))
+                    : s_hat;
     auto logits =
-        std::get<0>(actor_->forward(modules::append_agent_id(s_hat), torch::Tensor())).contiguous();
+        std::get<0>(actor_->forward(modules::append_agent_id(seen), torch::Tensor())).contiguous();
     choose_masked_actions(logits.data_ptr<float>(), avail, e * n, n_actions_, explore, rng_, probs_,
                           actions);
   }

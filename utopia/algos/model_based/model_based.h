@@ -53,6 +53,8 @@ class ModelBased final : public Algorithm {
 
   // For inspect-filter and tests.
   Purifier& purifier() { return *purifier_; }
+  WorldModel& world_model() { return world_model_; }
+  modules::PolicyNet& actor() { return actor_; }
   const ModelBasedOptions& options() const { return options_; }
   int64_t horizon() const;
   int64_t replay_size() const { return replay_.size(); }

@@ -36,6 +36,11 @@ enum class RewardHead {
   mse,
 };
 enum class HorizonMode { dynamic, fixed };
+// What the actor sees when acting in the real env. Imagination always feeds it the world
+// model's decoded observation D(s, id); `decoded` acts on the same function of the
+// posterior state, so acting and training see one input distribution; `purified` acts on
+// the purifier's output itself.
+enum class ActorInput { purified, decoded };
 enum class BehaviourAlgo {
   ppo,
   actor_critic,  // Dreamer-style REINFORCE on lambda-returns
@@ -120,6 +125,7 @@ struct BehaviourConfig {
   double critic_lr = 5e-4;
   int64_t hidden = 128;
   double avail_threshold = 0.5;  // predicted availability above this is available
+  ActorInput actor_input = ActorInput::purified;
 };
 
 struct ModelBasedOptions {
