@@ -15,6 +15,8 @@
 #include "utopia/algos/ppo/gae.h"
 #include "utopia/algos/ppo/masks.h"
 #include "utopia/algos/ppo/ppo_loss.h"
+#include "utopia/algos/ppo/ppo_options.h"
+#include "utopia/algos/ppo/ppo_update.h"
 #include "utopia/core/checkpoint_file.h"
 #include "utopia/core/errors.h"
 #include "utopia/core/metrics.h"
@@ -143,6 +145,27 @@ TEST_CASE("MAPPO options: PopArt needs ValueNorm, a linear schedule needs its le
                       Catch::Contains("algo.lr_decay_env_steps") && Catch::Contains("required"));
   config["algo"] = {{"name", "mappo"}, {"critic_input", "obs"}};
   REQUIRE_THROWS_AS(runner::parse_experiment(config, "x"), ConfigError);
+  config["algo"] = {{"name", "mappo"}, {"entropy_schedule", "linear"}};
+  REQUIRE_THROWS_WITH(
+      runner::parse_experiment(config, "x"),
+      Catch::Contains("algo.entropy_decay_env_steps") && Catch::Contains("required"));
+  config["algo"] = {{"name", "utopia"}, {"behaviour", {{"entropy_schedule", "cosine"}}}};
+  REQUIRE_THROWS_WITH(runner::parse_experiment(config, "x"),
+                      Catch::Contains("algo.behaviour.entropy_schedule"));
+}
+
+TEST_CASE("the linear entropy schedule on hand values", "[algos][ppo]") {
+  algos::PpoOptions o;
+  o.entropy_coef = 0.03;
+  REQUIRE(algos::entropy_coef_at(o, 500) == 0.03);  // constant
+  o.entropy_schedule = algos::EntropySchedule::linear;
+  o.entropy_final = 0.01;
+  o.entropy_decay_env_steps = 400;
+  REQUIRE(algos::entropy_coef_at(o, 0) == Approx(0.03));
+  REQUIRE(algos::entropy_coef_at(o, 100) == Approx(0.025));  // a quarter of the way
+  REQUIRE(algos::entropy_coef_at(o, 400) == Approx(0.01));
+  REQUIRE(algos::entropy_coef_at(o, 10000) == Approx(0.01));  // flat after the end
+  REQUIRE(algos::ppo_step_options(o, 200).entropy_coef == Approx(0.02));
 }
 
 TEST_CASE("MAPPO's agent-specific critic sees the state and the agent's observation",
@@ -202,7 +225,8 @@ TEST_CASE("dead agents (only the no-op available) are masked out", "[algos][mapp
 TEST_CASE("MAPPO: a run stopped at N and resumed to 2N equals the uninterrupted run",
           "[runner][resume][mappo]") {
   for (int variant : {0, 1, 2}) {
-    INFO("variant " << variant << " (0: GRU, 1: MLP, 2: GRU on chunks, PopArt, AS, linear lr)");
+    INFO("variant " << variant
+                    << " (0: GRU, 1: MLP, 2: GRU on chunks, PopArt, AS, linear lr and entropy)");
     auto config = test::small_qmix_config(1200, 2);
     config["env"] = {{"name", "tiger_trap"}};
     config["algo"] = {{"name", "mappo"},
@@ -216,6 +240,8 @@ TEST_CASE("MAPPO: a run stopped at N and resumed to 2N equals the uninterrupted 
       config["algo"]["critic_input"] = "agent_specific";
       config["algo"]["lr_schedule"] = "linear";
       config["algo"]["lr_decay_env_steps"] = 1200;
+      config["algo"]["entropy_schedule"] = "linear";
+      config["algo"]["entropy_decay_env_steps"] = 900;
     }
     auto x = runner::parse_experiment(config, "mappo_resume");
     auto c = test::compare_resume(x, "mappo_resume", 600);

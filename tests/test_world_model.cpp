@@ -178,6 +178,11 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
                       {"diffusion", {{"width", 16}, {"condition_on_global", with_h}}},
                       {"guidance", {{"hidden", 16}}},
                       {"behaviour", {{"starts", 32}, {"hidden", 16}}}};
+    if (chunks) {  // and the scheduled entropy and the decoded actor input
+      config["algo"]["behaviour"]["entropy_schedule"] = "linear";
+      config["algo"]["behaviour"]["entropy_decay_env_steps"] = 300;
+      config["algo"]["behaviour"]["actor_input"] = "decoded";
+    }
     auto x = runner::parse_experiment(config, "utopia_resume");
     auto c = test::compare_resume(x, "utopia_resume", 200);
     REQUIRE(c.full_finished);

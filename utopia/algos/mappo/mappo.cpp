@@ -237,11 +237,13 @@ MetricRow Mappo::update(const data::EpisodeBatch& b, int64_t env_steps) {
   PpoUpdateOptions update_options;
   update_options.epochs = n_units > 0 ? options_.ppo.ppo_epochs : 0;
   update_options.loss = ppo_loss_options(options_.ppo);
-  update_options.step = ppo_step_options(options_.ppo);
+  update_options.step = ppo_step_options(options_.ppo, env_steps);
   update_options.step.group = group_;
   MetricRow sums = ppo_update(data, actor_, *actor_optimizer_, critic_, *critic_optimizer_,
                               update_options, mini_batches);
   if (options_.linear_lr_decay) sums["losses/actor_lr"] = learning_rate(*actor_optimizer_);
+  if (options_.ppo.entropy_schedule != EntropySchedule::constant)
+    sums["losses/entropy_coef"] = update_options.step.entropy_coef;
   ++updates_;
   return sums;
 }
@@ -258,6 +260,8 @@ std::vector<std::string> Mappo::metric_names() const {
       "losses/policy_loss", "losses/value_loss",      "losses/entropy",         "losses/approx_kl",
       "losses/clipfrac",    "losses/actor_grad_norm", "losses/critic_grad_norm"};
   if (options_.linear_lr_decay) names.push_back("losses/actor_lr");
+  if (options_.ppo.entropy_schedule != EntropySchedule::constant)
+    names.push_back("losses/entropy_coef");
   return names;
 }
 

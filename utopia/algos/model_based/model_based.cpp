@@ -449,7 +449,7 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
   update_options.epochs = ppo ? b.ppo.ppo_epochs : 1;
   update_options.loss = ppo_loss_options(b.ppo);
   if (!ppo) update_options.loss.clip = update_options.loss.value_clip = 1e9;
-  update_options.step = ppo_step_options(b.ppo);
+  update_options.step = ppo_step_options(b.ppo, last_env_steps_);
   update_options.step.group = group_;
   auto policy_log_probs = [&] {
     torch::NoGradGuard no_grad;
@@ -467,6 +467,8 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
     m["behaviour/phase_kl"] =
         ((kl * policy_mask).sum() / policy_mask.sum().clamp_min(1)).item<double>();
   }
+  if (b.ppo.entropy_schedule != EntropySchedule::constant)
+    m["losses/entropy_coef"] = update_options.step.entropy_coef;
   m["time/behaviour_ms"] = ms_since(t0);
   ++behaviour_updates_;
   return m;
@@ -543,6 +545,8 @@ std::vector<std::string> ModelBased::metric_names() const {
                                     "time/imagination_ms",
                                     "time/behaviour_ms",
                                     "time/heldout_ms"};
+  if (options_.behaviour.ppo.entropy_schedule != EntropySchedule::constant)
+    names.push_back("losses/entropy_coef");
   for (const auto& name : purifier_->metric_names()) names.push_back(name);
   if (purifier_->split_weights().defined())
     for (const auto& group : feature_groups_)

@@ -10,6 +10,11 @@ class ConfigReader;
 
 namespace utopia::algos {
 
+enum class EntropySchedule {
+  constant,  // entropy_coef throughout
+  linear,    // entropy_coef at env step 0 to entropy_final at entropy_decay_env_steps, then flat
+};
+
 struct PpoOptions {
   int64_t ppo_epochs = 15;
   int64_t num_mini_batch = 1;
@@ -17,6 +22,9 @@ struct PpoOptions {
   double value_clip = 0.2;
   double huber_delta = 10.0;  // 0: squared error
   double entropy_coef = 0.01;
+  EntropySchedule entropy_schedule = EntropySchedule::constant;
+  double entropy_final = 0.0;
+  int64_t entropy_decay_env_steps = 0;  // required (> 0) with the linear schedule
   double value_coef = 1.0;
   double grad_clip = 10.0;  // L2 norm, per network
   double gamma = 0.99;
@@ -26,5 +34,9 @@ struct PpoOptions {
 // Reads the keys above from `config` (a section), `defaults` where absent. Keys of
 // earlier builds ("epochs", "minibatches") are refused with the new name.
 PpoOptions parse_ppo_options(ConfigReader& config, const PpoOptions& defaults);
+
+// The entropy coefficient after `env_steps` env steps under the options' schedule: a
+// function of the env step count alone, so a resumed run continues it exactly.
+double entropy_coef_at(const PpoOptions& options, int64_t env_steps);
 
 }  // namespace utopia::algos

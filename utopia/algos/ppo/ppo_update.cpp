@@ -20,9 +20,9 @@ PpoLossOptions ppo_loss_options(const PpoOptions& o) {
   return loss;
 }
 
-PpoStepOptions ppo_step_options(const PpoOptions& o) {
+PpoStepOptions ppo_step_options(const PpoOptions& o, int64_t env_steps) {
   PpoStepOptions step;
-  step.entropy_coef = o.entropy_coef;
+  step.entropy_coef = entropy_coef_at(o, env_steps);
   step.value_coef = o.value_coef;
   step.grad_clip = o.grad_clip;
   return step;

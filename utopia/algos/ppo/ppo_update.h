@@ -46,7 +46,8 @@ struct PpoUpdateOptions {
 };
 
 PpoLossOptions ppo_loss_options(const PpoOptions& options);
-PpoStepOptions ppo_step_options(const PpoOptions& options);
+// The entropy coefficient is the schedule's at `env_steps` (entropy_coef_at).
+PpoStepOptions ppo_step_options(const PpoOptions& options, int64_t env_steps);
 
 // The units of each mini-batch of one epoch (index tensors into dimension 0). Each
 // learner keeps the shuffle it draws from its own generator.
