@@ -154,7 +154,7 @@ TEST_CASE("MAPPO options: PopArt needs ValueNorm, a linear schedule needs its le
                       Catch::Contains("algo.behaviour.entropy_schedule"));
 }
 
-TEST_CASE("the linear entropy schedule on hand values", "[algos][ppo]") {
+TEST_CASE("the linear schedules (entropy, learning rate) on hand values", "[algos][ppo]") {
   algos::PpoOptions o;
   o.entropy_coef = 0.03;
   REQUIRE(algos::entropy_coef_at(o, 500) == 0.03);  // constant
@@ -166,6 +166,9 @@ TEST_CASE("the linear entropy schedule on hand values", "[algos][ppo]") {
   REQUIRE(algos::entropy_coef_at(o, 400) == Approx(0.01));
   REQUIRE(algos::entropy_coef_at(o, 10000) == Approx(0.01));  // flat after the end
   REQUIRE(algos::ppo_step_options(o, 200).entropy_coef == Approx(0.02));
+  // To 0, the schedule is MAPPO's learning-rate decay lr * (1 - e / end) to the bit.
+  REQUIRE(algos::linear_schedule(1e-3, 0.0, 200, 800) == 1e-3 * (1.0 - 200.0 / 800.0));
+  REQUIRE(algos::linear_schedule(1e-3, 0.0, 900, 800) == 0.0);
 }
 
 TEST_CASE("MAPPO's agent-specific critic sees the state and the agent's observation",

@@ -138,10 +138,9 @@ MetricRow Mappo::update(const data::EpisodeBatch& b, int64_t env_steps) {
   auto mask = filled.unsqueeze(2) * active_agent_mask(avail);  // [E, T, N]
 
   if (options_.linear_lr_decay) {
-    const double left = std::max(0.0, 1.0 - static_cast<double>(env_steps) /
-                                                static_cast<double>(options_.lr_decay_env_steps));
-    set_learning_rate(*actor_optimizer_, options_.lr * left);
-    set_learning_rate(*critic_optimizer_, options_.critic_lr * left);
+    const int64_t end = options_.lr_decay_env_steps;
+    set_learning_rate(*actor_optimizer_, linear_schedule(options_.lr, 0.0, env_steps, end));
+    set_learning_rate(*critic_optimizer_, linear_schedule(options_.critic_lr, 0.0, env_steps, end));
   }
 
   // Rows are (episode, agent) pairs, row = episode * N + agent; training units are rows

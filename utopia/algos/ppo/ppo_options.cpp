@@ -33,11 +33,15 @@ PpoOptions parse_ppo_options(ConfigReader& c, const PpoOptions& defaults) {
   return o;
 }
 
+double linear_schedule(double start, double end, int64_t env_steps, int64_t end_env_steps) {
+  const double done =
+      std::min(1.0, static_cast<double>(env_steps) / static_cast<double>(end_env_steps));
+  return start * (1.0 - done) + end * done;
+}
+
 double entropy_coef_at(const PpoOptions& o, int64_t env_steps) {
   if (o.entropy_schedule == EntropySchedule::constant) return o.entropy_coef;
-  const double done = std::min(
-      1.0, static_cast<double>(env_steps) / static_cast<double>(o.entropy_decay_env_steps));
-  return o.entropy_coef + (o.entropy_final - o.entropy_coef) * done;
+  return linear_schedule(o.entropy_coef, o.entropy_final, env_steps, o.entropy_decay_env_steps);
 }
 
 }  // namespace utopia::algos

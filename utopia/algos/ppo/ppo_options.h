@@ -35,6 +35,10 @@ struct PpoOptions {
 // earlier builds ("epochs", "minibatches") are refused with the new name.
 PpoOptions parse_ppo_options(ConfigReader& config, const PpoOptions& defaults);
 
+// `start` at env step 0 to `end` at `end_env_steps` (> 0), linearly, then flat: the PPO
+// learners' schedules (MAPPO's learning rate, the entropy coefficient).
+double linear_schedule(double start, double end, int64_t env_steps, int64_t end_env_steps);
+
 // The entropy coefficient after `env_steps` env steps under the options' schedule: a
 // function of the env step count alone, so a resumed run continues it exactly.
 double entropy_coef_at(const PpoOptions& options, int64_t env_steps);
