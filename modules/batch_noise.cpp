@@ -51,16 +51,24 @@ torch::Tensor BatchNoise::mine(const torch::Tensor& global, int64_t row_dim) con
   return layout_.whole() ? global : global.index_select(row_dim, layout_.rows);
 }
 
+BatchNoise BatchNoise::per_row(int64_t n) const {
+  if (is_none()) return none();
+  return {*generator_, layout_.per_row(n)};
+}
+
 torch::Tensor BatchNoise::rand(std::vector<int64_t> shape, int64_t row_dim) const {
+  if (is_none()) throw std::logic_error("BatchNoise::none(): no noise-free uniform draw");
   return mine(torch::rand(global_shape(std::move(shape), row_dim), *generator_), row_dim);
 }
 
 torch::Tensor BatchNoise::randn(std::vector<int64_t> shape, int64_t row_dim) const {
+  if (is_none()) return torch::zeros(shape);
   return mine(torch::randn(global_shape(std::move(shape), row_dim), *generator_), row_dim);
 }
 
 torch::Tensor BatchNoise::randint(int64_t low, int64_t high, std::vector<int64_t> shape,
                                   int64_t row_dim) const {
+  if (is_none()) throw std::logic_error("BatchNoise::none(): no noise-free integer draw");
   return mine(torch::randint(low, high, global_shape(std::move(shape), row_dim), *generator_,
                              torch::kInt64),
               row_dim);

@@ -42,6 +42,10 @@ class BatchNoise {
   // The whole batch is here: draws are the generator's plain draws.
   BatchNoise(at::Generator& generator);  // NOLINT(google-explicit-constructor)
   BatchNoise(at::Generator& generator, RowLayout layout);
+  // No noise: randn() draws zeros (a sampler's mean path), rand() and randint() throw, as
+  // no uniform draw has a noise-free value.
+  static BatchNoise none() { return BatchNoise(); }
+  bool is_none() const { return generator_ == nullptr; }
 
   // `shape[row_dim]` is this process's row count.
   torch::Tensor rand(std::vector<int64_t> shape, int64_t row_dim = 0) const;
@@ -49,13 +53,14 @@ class BatchNoise {
   torch::Tensor randint(int64_t low, int64_t high, std::vector<int64_t> shape,
                         int64_t row_dim = 0) const;
 
-  BatchNoise per_row(int64_t n) const { return {*generator_, layout_.per_row(n)}; }
+  BatchNoise per_row(int64_t n) const;
 
  private:
+  BatchNoise() = default;
   std::vector<int64_t> global_shape(std::vector<int64_t> shape, int64_t row_dim) const;
   torch::Tensor mine(const torch::Tensor& global, int64_t row_dim) const;
 
-  at::Generator* generator_;
+  at::Generator* generator_ = nullptr;
   RowLayout layout_;
 };
 

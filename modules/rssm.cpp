@@ -72,6 +72,12 @@ torch::Tensor RssmImpl::sample_with_noise(const LatentStats& s, const torch::Ten
   return (one_hot + (probs - probs.detach())).flatten(-2);  // straight-through
 }
 
+torch::Tensor RssmImpl::mode(const LatentStats& s) const {
+  if (options_.gaussian) return s.a.detach();
+  auto index = s.a.argmax(-1, /*keepdim=*/true);
+  return torch::zeros_like(s.a).scatter_(-1, index, 1.0).flatten(-2).detach();
+}
+
 torch::Tensor RssmImpl::sample(const LatentStats& s, const BatchNoise& batch_noise) const {
   std::vector<int64_t> shape = s.a.sizes().vec();
   shape.resize(shape.size() - (options_.gaussian ? 1 : 2));

@@ -66,6 +66,9 @@ class RssmImpl : public torch::nn::Module {
   // The same from pre-drawn noise: Gumbel noise (categorical) or N(0, 1) (Gaussian) of the
   // stats' shape; noise(shape) draws it, the batch's rows at `row_dim` of `batch_shape`.
   torch::Tensor sample_with_noise(const LatentStats& stats, const torch::Tensor& noise) const;
+  // The most likely z: each group's most probable class one-hot (categorical), the mean
+  // (Gaussian). No gradients pass (acting only).
+  torch::Tensor mode(const LatentStats& stats) const;
   torch::Tensor noise(std::vector<int64_t> batch_shape, const BatchNoise& batch_noise,
                       int64_t row_dim = 0) const;
   // The posterior pass over sequences: embed [B, T, E], prev_action [B, T, A] (the

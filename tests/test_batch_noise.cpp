@@ -58,3 +58,14 @@ TEST_CASE("rows of agents, and picks among all processes' rows", "[modules][dist
   CHECK(all.layout.whole());
   CHECK(torch::equal(all.local, torch::tensor({4, 1}, torch::kInt64)));
 }
+
+TEST_CASE("no noise: zeros for normal draws, an error for the others", "[modules]") {
+  const BatchNoise none = BatchNoise::none();
+  REQUIRE(none.is_none());
+  REQUIRE(torch::equal(none.randn({3, 2}), torch::zeros({3, 2})));
+  REQUIRE(none.per_row(4).is_none());
+  CHECK_THROWS_AS(none.rand({3}), std::logic_error);
+  CHECK_THROWS_AS(none.randint(0, 5, {3}), std::logic_error);
+  auto g = generator();
+  REQUIRE_FALSE(BatchNoise(g).is_none());
+}

@@ -222,6 +222,46 @@ TEST_CASE("behaviour.actor_input decoded: the actor acts on the decoder's output
       REQUIRE(batch.actions[static_cast<size_t>(2 * t + i)] == expected[i].item<int64_t>());
 }
 
+TEST_CASE("behaviour.greedy_noise none: greedy acting is a function of the observations",
+          "[algos][diagnostics]") {
+  // With no noise the purifier starts from sqrt(abar_d*) x0 and takes the reverse
+  // process's means; with the denoiser's output zero each mean is x_d / sqrt(alpha_d), and
+  // the product of the alphas down to 1 is abar_d*: the purifier returns x0 itself, and
+  // the greedy joint action is the actor's on the normalised observation at every step.
+  torch::manual_seed(7);
+  algos::ModelBasedOptions o = small_options(16);
+  o.purifier = algos::PurifierKind::diffusion;
+  o.behaviour.greedy_noise = algos::GreedyNoise::none;
+  CountdownRun run(o, 1);
+  {
+    torch::NoGradGuard no_grad;
+    for (auto& module : run.learner.purifier().modules())
+      if (module.first == "denoiser")
+        for (auto& p : module.second->parameters()) p.zero_();
+  }
+  const int64_t dim = CountdownEnv::kSteps + 1;
+  auto obs = torch::zeros({CountdownEnv::kSteps, 2, dim});
+  for (int64_t t = 0; t < CountdownEnv::kSteps; ++t) obs[t][0][t] = obs[t][1][t] = 1.0f;
+  auto x0 = run.learner.purifier().normalizer()->normalize(obs);
+  auto context = run.learner.purifier().context(torch::zeros({CountdownEnv::kSteps, 2, 2}),
+                                                torch::zeros({CountdownEnv::kSteps, 16}));
+  auto purified = run.learner.purifier().purify(x0, context, modules::BatchNoise::none());
+  REQUIRE(torch::allclose(purified, x0, 1e-5, 1e-4));
+  torch::Tensor expected;
+  {
+    torch::NoGradGuard no_grad;
+    auto logits =
+        std::get<0>(run.learner.actor()->forward(modules::append_agent_id(x0), torch::Tensor()));
+    expected = logits.argmax(-1);  // [T, 2]
+  }
+  data::EpisodeBatch batch;
+  run.runner.run(run.learner, 0, /*explore=*/false, &batch);
+  REQUIRE(batch.length[0] == CountdownEnv::kSteps);
+  for (int t = 0; t < CountdownEnv::kSteps; ++t)
+    for (int i = 0; i < 2; ++i)
+      REQUIRE(batch.actions[static_cast<size_t>(2 * t + i)] == expected[t][i].item<int64_t>());
+}
+
 TEST_CASE("sequence chunks: offsets cover every step, cuts keep each row's window",
           "[algos][world_model]") {
   std::mt19937_64 rng(5);

@@ -79,6 +79,25 @@ TEST_CASE("Gumbel-max categorical samples follow the distribution, straight thro
   REQUIRE(logits.grad().abs().sum().item<double>() > 0);
 }
 
+TEST_CASE("the latent's mode: each group's most probable class, or the Gaussian's mean",
+          "[modules][rssm]") {
+  modules::RssmOptions o;
+  o.embed_dim = 1;
+  o.action_dim = 1;
+  o.groups = 2;
+  o.classes = 3;
+  o.unimix = 0.0;
+  modules::Rssm rssm(o);
+  // Group 0 favours class 1, group 1 class 2.
+  auto logits = torch::log(torch::tensor({0.2f, 0.5f, 0.3f, 0.1f, 0.3f, 0.6f})).view({1, 6});
+  auto z = rssm->mode(modules::latent_stats(logits, o));
+  REQUIRE(torch::equal(z, torch::tensor({0.0f, 1.0f, 0.0f, 0.0f, 0.0f, 1.0f}).view({1, 6})));
+  o.gaussian = true;
+  modules::Rssm gaussian(o);
+  modules::LatentStats stats{torch::tensor({0.5f, -1.0f}), torch::tensor({2.0f, 3.0f})};
+  REQUIRE(torch::equal(gaussian->mode(stats), stats.a));
+}
+
 TEST_CASE("symlog two-hot encodes onto two bins and decodes back", "[modules][two_hot]") {
   modules::TwoHot two_hot;  // 255 bins over [-20, 20]
   auto y = torch::tensor({-50.0f, -1.0f, 0.0f, 0.3f, 7.0f, 1000.0f});

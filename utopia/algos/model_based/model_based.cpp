@@ -134,9 +134,12 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
                 act_context_.begin() + (i * (limit_ + 1) + act_step_) * deter);
   }
   at::Generator& gen = explore ? generator_ : greedy_generator_;
-  auto s_hat = purifier_->purify(x0, purifier_->context(prev_one_hot, h), gen);
+  const bool noise_free = !explore && options_.behaviour.greedy_noise == GreedyNoise::none;
+  const modules::BatchNoise noise = noise_free ? modules::BatchNoise::none() : gen;
+  auto s_hat = purifier_->purify(x0, purifier_->context(prev_one_hot, h), noise);
   auto posterior = world_model_->rssm->posterior(h, world_model_->embed(s_hat));
-  stoch_ = world_model_->rssm->sample(posterior, gen);
+  stoch_ = noise_free ? world_model_->rssm->mode(posterior)
+                      : world_model_->rssm->sample(posterior, noise);
   deter_ = h;
   if (explore && env_steps < options_.prefill_steps) {
     std::vector<float> uniform(static_cast<size_t>(e * n * n_actions_), 0.0f);

@@ -117,6 +117,8 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   p.actor_input =
       b.enum_choice("actor_input", p.actor_input,
                     {{"purified", ActorInput::purified}, {"decoded", ActorInput::decoded}});
+  p.greedy_noise = b.enum_choice("greedy_noise", p.greedy_noise,
+                                 {{"sampled", GreedyNoise::sampled}, {"none", GreedyNoise::none}});
   return o;
 }
 

@@ -41,6 +41,11 @@ enum class HorizonMode { dynamic, fixed };
 // posterior state, so acting and training see one input distribution; `purified` acts on
 // the purifier's output itself.
 enum class ActorInput { purified, decoded };
+// The noise of greedy (evaluation) acting. `sampled` draws the purifier's and the
+// posterior's noise from the greedy generator, as in training; `none` makes the greedy
+// policy a function of the observations alone: the purifier starts from the scaled
+// observation and follows the reverse process's means, the posterior takes its mode.
+enum class GreedyNoise { sampled, none };
 enum class BehaviourAlgo {
   ppo,
   actor_critic,  // Dreamer-style REINFORCE on lambda-returns
@@ -126,6 +131,7 @@ struct BehaviourConfig {
   int64_t hidden = 128;
   double avail_threshold = 0.5;  // predicted availability above this is available
   ActorInput actor_input = ActorInput::purified;
+  GreedyNoise greedy_noise = GreedyNoise::sampled;
 };
 
 struct ModelBasedOptions {
