@@ -55,14 +55,23 @@ TEST_CASE("Gaussian KL on hand values", "[modules][rssm]") {
   REQUIRE(modules::latent_kl(p, q, true).item<double>() == Approx(0.5 * (0.25 - std::log(0.25))));
 }
 
-TEST_CASE("Gumbel-max categorical samples follow the distribution, straight through",
-          "[modules][rssm]") {
+namespace {
+// An RSSM of one-dimensional embeddings and actions whose latent is `groups` x `classes`,
+// no unimix: its latent functions on hand-made statistics.
+modules::RssmOptions latent_only_options(int64_t groups, int64_t classes) {
   modules::RssmOptions o;
   o.embed_dim = 1;
   o.action_dim = 1;
-  o.groups = 1;
-  o.classes = 3;
+  o.groups = groups;
+  o.classes = classes;
   o.unimix = 0.0;
+  return o;
+}
+}  // namespace
+
+TEST_CASE("Gumbel-max categorical samples follow the distribution, straight through",
+          "[modules][rssm]") {
+  const modules::RssmOptions o = latent_only_options(1, 3);
   modules::Rssm rssm(o);
   auto gen = at::make_generator<at::CPUGeneratorImpl>(1);
   auto logits =
@@ -81,12 +90,7 @@ TEST_CASE("Gumbel-max categorical samples follow the distribution, straight thro
 
 TEST_CASE("the latent's mode: each group's most probable class, or the Gaussian's mean",
           "[modules][rssm]") {
-  modules::RssmOptions o;
-  o.embed_dim = 1;
-  o.action_dim = 1;
-  o.groups = 2;
-  o.classes = 3;
-  o.unimix = 0.0;
+  modules::RssmOptions o = latent_only_options(2, 3);
   modules::Rssm rssm(o);
   // Group 0 favours class 1, group 1 class 2.
   auto logits = torch::log(torch::tensor({0.2f, 0.5f, 0.3f, 0.1f, 0.3f, 0.6f})).view({1, 6});
