@@ -12,6 +12,9 @@
 #include "modules/two_hot.h"
 #include "resume_check.h"
 #include "utopia/algos/model_based/imagination.h"
+#include "utopia/algos/model_based/model_based.h"
+#include "utopia/core/errors.h"
+#include "utopia/runner/load_run.h"
 
 using namespace utopia;
 
@@ -175,6 +178,37 @@ TEST_CASE("imagination: shapes, predicted action masks and termination", "[algos
     REQUIRE((b.alive.select(1, 0) == 1).all().item<bool>());
     REQUIRE((b.alive.slice(1, 1) == 0).all().item<bool>());
   }
+}
+
+TEST_CASE("a saved run's readers may set only how the policy acts", "[runner][utopia]") {
+  auto config = test::small_qmix_config(150, 1);
+  config["algo"] = {{"name", "utopia"},
+                    {"prefill_steps", 60},
+                    {"model_updates_per_step", 0.05},
+                    {"behaviour_updates_per_step", 0.05},
+                    {"world_model",
+                     {{"deter", 16}, {"hidden", 16}, {"groups", 4}, {"classes", 4}, {"embed", 16}}},
+                    {"diffusion", {{"width", 16}}},
+                    {"guidance", {{"hidden", 16}}},
+                    {"behaviour", {{"starts", 32}, {"hidden", 16}}}};
+  const std::string dir = test::fresh_dir("utopia_acting_set");
+  runner::TrainerOptions quiet;
+  quiet.quiet = true;
+  REQUIRE(runner::train(runner::parse_experiment(config, "acting_set"), dir, quiet).finished);
+  const auto greedy_noise = [](const runner::LoadedRun& run) {
+    return dynamic_cast<const algos::ModelBased&>(*run.algorithm).options().behaviour.greedy_noise;
+  };
+  const runner::LoadedRun as_trained = runner::load_run(dir);
+  REQUIRE(greedy_noise(as_trained) == algos::GreedyNoise::sampled);
+  const runner::LoadedRun noise_free =
+      runner::load_run(dir, "latest", {"algo.behaviour.greedy_noise=none"});
+  REQUIRE(greedy_noise(noise_free) == algos::GreedyNoise::none);
+  REQUIRE(noise_free.algorithm->parameter_snapshot() == as_trained.algorithm->parameter_snapshot());
+  // A key of what the policy learned is refused before anything is built, naming it.
+  REQUIRE_THROWS_WITH(runner::load_run(dir, "latest", {"algo.world_model.lr=0.5"}),
+                      Catch::Contains("algo.world_model.lr is part of what the saved policy") &&
+                          Catch::Contains("algo.behaviour.greedy_noise"));
+  REQUIRE_THROWS_AS(runner::load_run(dir, "latest", {"algo.world_model.lr=0.5"}), UserError);
 }
 
 TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted run",

@@ -7,6 +7,7 @@
 #include <optional>
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <torch/torch.h>
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
@@ -196,8 +197,9 @@ int cmd_resume(const std::string& run_dir, std::optional<int64_t> env_steps,
                          !options.group || options.group->rank() == 0);
 }
 
-int cmd_eval(const std::string& run_dir, std::optional<int> episodes, const std::string& which) {
-  runner::LoadedRun run = runner::load_run(run_dir, which);
+int cmd_eval(const std::string& run_dir, std::optional<int> episodes, const std::string& which,
+             const std::vector<std::string>& acting_sets) {
+  runner::LoadedRun run = runner::load_run(run_dir, which, acting_sets);
   const runner::Experiment& x = run.experiment;
   auto& algorithm = run.algorithm;
   const std::string& path = run.checkpoint;
@@ -206,6 +208,7 @@ int cmd_eval(const std::string& run_dir, std::optional<int> episodes, const std:
       runner::evaluate(*algorithm, x.make_env, n, runner::eval_seed(x.train.seed));
   std::printf("greedy evaluation of %s (%s on %s), checkpoint %s\n", x.name.c_str(),
               x.algo_name.c_str(), x.env_name.c_str(), path.c_str());
+  for (const auto& set : acting_sets) std::printf("  %-16s %s\n", "set", set.c_str());
   std::printf("  %-16s %d\n", "episodes", r.episodes);
   std::printf("  %-16s %.3f ± %.3f\n", "return", r.return_mean, r.return_std);
   std::printf("  %-16s %s\n", "win rate",
@@ -487,6 +490,10 @@ int main(int argc, char** argv) {
   eval->add_option("--episodes", episodes, "episodes (default: the config's eval.episodes)")
       ->check(CLI::Range(1, 1 << 30));
   eval->add_option("--checkpoint", which, "latest, or a checkpoint file");
+  std::vector<std::string> eval_sets;
+  eval->add_option("--set", eval_sets,
+                   fmt::format("set a key of how the policy acts: PATH=VALUE (one of: {})",
+                               fmt::join(runner::acting_only_keys(), ", ")));
 
   CLI::App* digest = app.add_subcommand(
       "digest", "parameter count and digest of a saved policy (equal digests: identical bits)");
@@ -597,7 +604,7 @@ int main(int argc, char** argv) {
       return launch_local_ranks(dist, argc, argv);
     if (run->parsed()) return cmd_run(file, sets, seed, out, quiet, dist);
     if (resume->parsed()) return cmd_resume(run_dir, env_steps, resume_episodes, quiet, dist);
-    if (eval->parsed()) return cmd_eval(run_dir, episodes, which);
+    if (eval->parsed()) return cmd_eval(run_dir, episodes, which, eval_sets);
     if (digest->parsed()) return cmd_digest(run_dir, which);
     if (list->parsed()) return cmd_list();
     if (bench_cmd->parsed()) {

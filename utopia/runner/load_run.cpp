@@ -1,12 +1,15 @@
 #include "utopia/runner/load_run.h"
 
+#include <algorithm>
 #include <cstring>
 #include <filesystem>
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <torch/torch.h>
 
 #include "utopia/core/errors.h"
+#include "utopia/core/experiment_file.h"
 #include "utopia/core/rng.h"
 #include "utopia/runner/checkpoint.h"
 #include "utopia/runner/run_dir.h"
@@ -15,23 +18,48 @@ namespace utopia::runner {
 
 namespace fs = std::filesystem;
 
-Experiment experiment_of_run(const std::string& run_dir) {
+namespace {
+nlohmann::json config_of_run(const std::string& run_dir) {
   fs::path config_path = fs::path(run_dir) / "config.json";
   if (!fs::exists(config_path))
     throw UserError(fmt::format("\"{}\" is not a run directory: it has no config.json.", run_dir));
-  nlohmann::json config = read_json_file(config_path.string());
+  return read_json_file(config_path.string());
+}
+}  // namespace
+
+Experiment experiment_of_run(const std::string& run_dir) {
+  const nlohmann::json config = config_of_run(run_dir);
   return parse_experiment(config, config.value("name", "run"));
 }
 
-LoadedRun load_run(const std::string& run_dir, const std::string& which) {
+const std::vector<std::string>& acting_only_keys() {
+  static const std::vector<std::string> keys = {"algo.behaviour.greedy_noise"};
+  return keys;
+}
+
+LoadedRun load_run(const std::string& run_dir, const std::string& which,
+                   const std::vector<std::string>& acting_overrides) {
+  nlohmann::json config = config_of_run(run_dir);
+  const std::string name = config.value("name", "run");
+  const nlohmann::json trained_config = parse_experiment(config, name).config;
+  const auto& allowed = acting_only_keys();
+  for (const std::string& assignment : acting_overrides) {
+    const std::string key = assignment.substr(0, assignment.find('='));
+    if (std::find(allowed.begin(), allowed.end(), key) == allowed.end())
+      throw UserError(fmt::format(
+          "--set {}: {} is part of what the saved policy learned; a saved run's readers may "
+          "set only how it acts ({}).",
+          assignment, key, fmt::join(allowed, ", ")));
+    apply_override(config, assignment);
+  }
   LoadedRun run;
-  run.experiment = experiment_of_run(run_dir);
+  run.experiment = parse_experiment(config, name);
   const Experiment& x = run.experiment;
   run.checkpoint = resolve_checkpoint(run_dir, which);
   torch::set_num_threads(x.train.threads);
   run.spec = x.make_env()->spec();
   run.algorithm = x.make_algorithm(run.spec, derive_seed(x.train.seed, stream_id("algorithm")));
-  load_algorithm(run.checkpoint, x.config, *run.algorithm);
+  load_algorithm(run.checkpoint, trained_config, *run.algorithm);
   return run;
 }
 
