@@ -231,8 +231,18 @@ TEST_CASE("behaviour.greedy_noise none: greedy acting is a function of the obser
   torch::manual_seed(7);
   algos::ModelBasedOptions o = small_options(16);
   o.purifier = algos::PurifierKind::diffusion;
+  o.diffusion.purify_from = 15;  // noised far (sqrt(1 - abar) / sqrt(abar) about 2.4)
   o.behaviour.greedy_noise = algos::GreedyNoise::none;
-  CountdownRun run(o, 1);
+  // 16 envs, 128 greedy decisions: with sampled noise some of them flip (checked).
+  const int envs = 16;
+  CountdownRun run(o, envs);
+  {
+    // Normalise by one batch's statistics, so the observation is on the scale of the
+    // diffusion's noise.
+    data::EpisodeBatch explored;
+    run.runner.run(run.learner, 0, /*explore=*/true, &explored);
+    run.learner.observe(explored);
+  }
   {
     torch::NoGradGuard no_grad;
     for (auto& module : run.learner.purifier().modules())
@@ -256,10 +266,10 @@ TEST_CASE("behaviour.greedy_noise none: greedy acting is a function of the obser
   }
   data::EpisodeBatch batch;
   run.runner.run(run.learner, 0, /*explore=*/false, &batch);
-  REQUIRE(batch.length[0] == CountdownEnv::kSteps);
-  for (int t = 0; t < CountdownEnv::kSteps; ++t)
-    for (int i = 0; i < 2; ++i)
-      REQUIRE(batch.actions[static_cast<size_t>(2 * t + i)] == expected[t][i].item<int64_t>());
+  const auto greedy = torch::tensor(batch.actions, torch::kInt64);  // [E, T, N]
+  REQUIRE(greedy.numel() == envs * CountdownEnv::kSteps * 2);
+  REQUIRE(torch::equal(greedy.view({envs, CountdownEnv::kSteps, 2}),
+                       expected.unsqueeze(0).expand({envs, CountdownEnv::kSteps, 2})));
 }
 
 TEST_CASE("sequence chunks: offsets cover every step, cuts keep each row's window",

@@ -41,7 +41,7 @@ LoadedRun load_run(const std::string& run_dir, const std::string& which,
                    const std::vector<std::string>& acting_overrides) {
   nlohmann::json config = config_of_run(run_dir);
   const std::string name = config.value("name", "run");
-  const nlohmann::json trained_config = parse_experiment(config, name).config;
+  const nlohmann::json trained = config;
   const auto& allowed = acting_only_keys();
   for (const std::string& assignment : acting_overrides) {
     const std::string key = assignment.substr(0, assignment.find('='));
@@ -59,6 +59,9 @@ LoadedRun load_run(const std::string& run_dir, const std::string& which,
   torch::set_num_threads(x.train.threads);
   run.spec = x.make_env()->spec();
   run.algorithm = x.make_algorithm(run.spec, derive_seed(x.train.seed, stream_id("algorithm")));
+  // The checkpoint must match the config it was trained with, not the acting overrides.
+  const nlohmann::json trained_config =
+      acting_overrides.empty() ? x.config : parse_experiment(trained, name).config;
   load_algorithm(run.checkpoint, trained_config, *run.algorithm);
   return run;
 }
