@@ -134,6 +134,7 @@ add_library(utopia_lib STATIC
   utopia/runner/trainer_state.cpp
   utopia/runner/trainer.cpp
   utopia/runner/load_run.cpp
+  utopia/runner/compute_info.cpp
   utopia/runner/inspect_filter.cpp
   utopia/runner/evaluate.cpp
   utopia/runner/run_dir.cpp
@@ -142,7 +143,7 @@ add_library(utopia_lib STATIC
   utopia/bench/stats.cpp
   utopia/bench/report.cpp
   utopia/bench/bench_runner.cpp)
-target_link_libraries(utopia_lib PUBLIC utopia_envs utopia_modules)
+target_link_libraries(utopia_lib PUBLIC utopia_envs utopia_modules PRIVATE ${CMAKE_DL_LIBS})
 # Where `utopia report` and `utopia plot` find python/utopia_plot.py.
 target_compile_definitions(utopia_lib PRIVATE UTOPIA_PYTHON_DIR="${CMAKE_SOURCE_DIR}/python")
 utopia_warnings(utopia_lib)

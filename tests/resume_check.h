@@ -5,6 +5,8 @@
 
 #include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <string>
 #include <vector>
 
@@ -18,6 +20,7 @@ namespace utopia::test {
 
 struct ResumeComparison {
   bool full_finished = false, stopped_early = false, resumed_finished = false;
+  bool stopped_mid_batch = false;                  // the stop came between a batch's updates
   std::vector<MetricRow> full_rows, resumed_rows;  // timing columns removed
   std::vector<float> full_parameters, resumed_parameters;
 };
@@ -33,6 +36,12 @@ inline ResumeComparison compare_resume(const runner::Experiment& x, const std::s
   auto stop = quiet;
   stop.stop_when = [stop_at](int64_t steps) { return steps >= stop_at; };
   c.stopped_early = !runner::train(x, parts, stop).finished;
+  {
+    std::ifstream log((fs::path(parts) / "log.txt").string());
+    const std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
+    c.stopped_mid_batch =
+        text.find("stopped in the middle of the last batch's updates") != std::string::npos;
+  }
   auto resume = quiet;
   resume.resume = true;
   c.resumed_finished = runner::train(x, parts, resume).finished;

@@ -2,6 +2,7 @@
 // two-hot round trip, Gumbel-max latent sampling, imagination shapes, masking and
 // termination, and exact resume of a UTOPIA run.
 #include <cmath>
+#include <sstream>
 
 #include <ATen/CPUGeneratorImpl.h>
 #include <torch/torch.h>
@@ -14,6 +15,7 @@
 #include "utopia/algos/model_based/imagination.h"
 #include "utopia/algos/model_based/model_based.h"
 #include "utopia/core/errors.h"
+#include "utopia/runner/episode_runner.h"
 #include "utopia/runner/load_run.h"
 
 using namespace utopia;
@@ -244,6 +246,7 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
     auto c = test::compare_resume(x, "utopia_resume", 200);
     REQUIRE(c.full_finished);
     REQUIRE(c.stopped_early);
+    REQUIRE(c.stopped_mid_batch);  // the stop came inside the updates of the batch past 200
     REQUIRE(c.resumed_finished);
     REQUIRE(c.full_rows.size() >= 3);
     REQUIRE(c.full_rows.back().count("world_model/loss"));
@@ -251,6 +254,76 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
     REQUIRE(c.full_parameters.size() > 1000);
     REQUIRE(c.full_parameters == c.resumed_parameters);
   }
+}
+
+TEST_CASE("UTOPIA: a train() call interrupted between its updates makes the rest after a reload",
+          "[algos][resume][utopia]") {
+  auto config = test::small_qmix_config(400, 1);
+  config["algo"] = {{"name", "utopia"},
+                    {"prefill_steps", 40},
+                    {"model_updates_per_step", 0.5},
+                    {"behaviour_updates_per_step", 0.25},
+                    {"world_model",
+                     {{"deter", 16}, {"hidden", 16}, {"groups", 4}, {"classes", 4}, {"embed", 16}}},
+                    {"diffusion", {{"width", 16}}},
+                    {"guidance", {{"hidden", 16}}},
+                    {"behaviour", {{"starts", 32}, {"hidden", 16}}}};
+  const auto x = runner::parse_experiment(config, "interrupted_plan");
+  const auto spec = x.make_env()->spec();
+  // Two learners fed the same episodes: one trains each batch whole, the other is
+  // interrupted, saved, and reloaded into a third that makes the rest.
+  const auto make = [&] {
+    torch::manual_seed(5);  // initial parameters come from the global generator
+    return x.make_algorithm(spec, 7);
+  };
+  auto whole = make(), cut = make();
+  REQUIRE(whole->parameter_snapshot() == cut->parameter_snapshot());
+  runner::EpisodeRunner runner_whole(x.make_env, 1, 3), runner_cut(x.make_env, 1, 3);
+  const auto timeless = [](std::vector<MetricRow> rows) {
+    for (auto& row : rows)
+      for (auto it = row.begin(); it != row.end();)
+        it = it->first.rfind("time/", 0) == 0 ? row.erase(it) : std::next(it);
+    return rows;
+  };
+  int64_t steps = 0;
+  std::vector<MetricRow> rows_whole, rows_cut;
+  while (rows_whole.size() < 8) {  // past the prefill, to a batch with several rounds
+    data::EpisodeBatch a, b;
+    const int64_t taken = runner_whole.run(*whole, steps, true, &a).env_steps;
+    REQUIRE(runner_cut.run(*cut, steps, true, &b).env_steps == taken);
+    steps += taken;
+    whole->observe(a);
+    cut->observe(b);
+    rows_whole = whole->train(steps, 0);
+    if (rows_whole.size() < 8) REQUIRE(timeless(cut->train(steps, 0)) == timeless(rows_whole));
+  }
+  // The same batch on the other learner, interrupted before its third round.
+  int asked = 0;
+  cut->set_interrupt([&asked] { return ++asked == 3; });
+  rows_cut = cut->train(steps, 0);
+  REQUIRE(cut->updates_pending());
+  REQUIRE(rows_cut.size() < rows_whole.size());
+  REQUIRE_FALSE(whole->updates_pending());
+
+  std::stringstream saved;
+  {
+    torch::serialize::OutputArchive archive;
+    cut->save(archive);
+    archive.save_to(saved);
+  }
+  auto reloaded = x.make_algorithm(spec, 99);  // its own seed: everything comes from the file
+  {
+    torch::serialize::InputArchive archive;
+    archive.load_from(saved);
+    reloaded->load(archive);
+  }
+  REQUIRE(reloaded->updates_pending());
+  for (const MetricRow& row : reloaded->train(steps, 0)) rows_cut.push_back(row);
+  REQUIRE_FALSE(reloaded->updates_pending());
+  REQUIRE(timeless(rows_cut) == timeless(rows_whole));
+  REQUIRE(reloaded->parameter_snapshot() == whole->parameter_snapshot());
+  // Nothing more to make at the same clock.
+  REQUIRE(reloaded->train(steps, 0).empty());
 }
 
 TEST_CASE("AgentHead equals a first layer on [features, agent input] per agent",

@@ -7,6 +7,8 @@
 
 #include <torch/torch.h>
 
+#include "utopia/runner/compute_info.h"
+
 namespace {
 
 // Multiply-add FLOPs per second of y = x w over `repeats` calls, forward only.
@@ -38,6 +40,7 @@ int main() {
       {"imagination step, 128 starts x 3 agents: [384 x 128] x [128 x 128]", 384, 128, 128, 5000},
       {"PPO actor, 128 x 25 x 3 rows: [9600 x 128] x [128 x 128]", 9600, 128, 128, 100},
   };
+  std::printf("%s\n", utopia::runner::describe_compute().c_str());
   std::printf("%-70s %10s\n", "matrix multiply (one thread)", "GFLOP/s");
   for (const auto& s : shapes)
     std::printf("%-70s %10.1f\n", s.what, gflops(s.rows, s.in, s.out, s.repeats));

@@ -42,6 +42,13 @@ class Algorithm {
   // Trains as the schedule says after new data; returns the scalars of each update
   // made (none when not ready yet), named as in metric_names().
   virtual std::vector<MetricRow> train(int64_t env_steps, int64_t episodes) = 0;
+  // Asked between the updates of a train() call that may run long (the model-based
+  // learners'). When it answers true, train() returns the updates made so far and keeps
+  // the rest of that batch's updates (saved with the state): the next train() call makes
+  // them first, so a run stopped there and resumed equals the uninterrupted one.
+  virtual void set_interrupt(std::function<bool()> /*interrupt*/) {}
+  // The last train() call was interrupted before all of its updates.
+  virtual bool updates_pending() const { return false; }
   virtual std::vector<std::string> metric_names() const = 0;
 
   virtual void save(torch::serialize::OutputArchive& archive) const = 0;

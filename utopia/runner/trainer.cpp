@@ -15,6 +15,7 @@
 #include "utopia/core/stop_signal.h"
 #include "utopia/distributed/group.h"
 #include "utopia/runner/checkpoint.h"
+#include "utopia/runner/compute_info.h"
 #include "utopia/runner/episode_runner.h"
 #include "utopia/runner/evaluate.h"
 #include "utopia/runner/load_run.h"
@@ -70,6 +71,12 @@ Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions option
   algorithm_ = x.make_algorithm(
       spec_, rank == 0 ? algorithm_seed : derive_seed(algorithm_seed, static_cast<uint64_t>(rank)));
   if (group_) algorithm_->join(*group_);
+  // A stop need not wait for the rest of a batch's updates (seconds on larger maps). Data
+  // parallel ranks would have to agree on the update to stop at, so there they do wait.
+  if (!group_)
+    algorithm_->set_interrupt([this] {
+      return stop_requested() || (options_.stop_when && options_.stop_when(st_.env_steps));
+    });
   const int envs_per_rank = x.train.num_envs / world;
   runner_ = std::make_unique<EpisodeRunner>(x.make_env, envs_per_rank,
                                             derive_seed(x.train.seed, stream_id("train")),
@@ -296,6 +303,10 @@ void Trainer::collect_and_train() {
   st_.episodes += episodes;
   for (const auto& e : result.episodes) st_.open_row.add_episode(e);
   algorithm_->observe(batch);
+  train_algorithm();
+}
+
+void Trainer::train_algorithm() {
   for (const MetricRow& update : algorithm_->train(st_.env_steps, st_.episodes)) {
     for (const auto& [name, value] : update)
       if (name.find("loss") != std::string::npos && !std::isfinite(value))
@@ -320,6 +331,7 @@ TrainResult Trainer::run() {
     note(fmt::format("starting {} ({} on {}, seed {}, {} envs, budget {} env steps) in {}", x_.name,
                      x_.algo_name, x_.env_name, x_.train.seed, x_.train.num_envs,
                      x_.train.env_steps, run_dir_));
+  log_only(fmt::format("compute: {}", describe_compute()));
   try {
     return run_loop();
   } catch (const Interrupted& e) {
@@ -349,22 +361,32 @@ TrainResult Trainer::run() {
 
 TrainResult Trainer::run_loop() {
   bool stopped = false;
-  while (!budget_spent()) {
+  const auto batch_done = [&] {
+    after_batch(budget_spent());
+    progress_->update(st_.env_steps, st_.episodes, sps_here(),
+                      st_.last_eval ? st_.last_eval->describe() : "");
+  };
+  if (algorithm_->updates_pending()) {  // stopped in the middle of the last batch's updates
+    train_algorithm();
+    stopped = algorithm_->updates_pending();
+    if (!stopped) batch_done();
+  }
+  while (!stopped && !budget_spent()) {
     if (stop_now()) {
       stopped = true;
       break;
     }
     collect_and_train();
-    after_batch(budget_spent());
-    progress_->update(st_.env_steps, st_.episodes, sps_here(),
-                      st_.last_eval ? st_.last_eval->describe() : "");
+    // Interrupted by a stop: the batch's other updates come first after a resume.
+    stopped = algorithm_->updates_pending();
+    if (!stopped) batch_done();
   }
   // A budget of 0 env steps: evaluation only (scripted policies, untrained baselines).
   // Rank 0 alone holds the evaluations, so it decides for every rank.
   bool never_evaluated = !st_.last_eval;
   if (group_) never_evaluated = group_->max(leader() && never_evaluated ? 1 : 0) > 0;
   if (!stopped && never_evaluated) after_batch(true);
-  if (stopped && saved_at_ != st_.env_steps) save();
+  if (stopped && (saved_at_ != st_.env_steps || algorithm_->updates_pending())) save();
   progress_->finish();
 
   TrainResult result;
@@ -373,6 +395,10 @@ TrainResult Trainer::run_loop() {
   if (leader()) write_json_file((fs::path(run_dir_) / "summary.json").string(), result.summary);
   if (stopped) {
     mark_stop_in_good_order();  // a second signal from here on exits as a clean stop
+    if (algorithm_->updates_pending())
+      log_only(
+          "stopped in the middle of the last batch's updates: a resume makes the rest "
+          "first");
     note(fmt::format("stopped at {} env steps; resume with: utopia resume {}", st_.env_steps,
                      run_dir_));
   } else

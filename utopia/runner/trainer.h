@@ -38,8 +38,9 @@ struct TrainerOptions {
   // Resume with changed budgets: config.json is rewritten with the experiment's config
   // once its checkpoint has loaded (a refused resume changes nothing on disk).
   bool rewrite_config = false;
-  // Stops (with a checkpoint, as a signal would) before a batch once this returns
-  // true for the current env step count. For tests of interruption and resume.
+  // Stops (with a checkpoint, as a signal would) once this returns true for the current
+  // env step count: before a batch, or between a batch's updates where the algorithm
+  // allows (Algorithm::set_interrupt). For tests of interruption and resume.
   std::function<bool(int64_t env_steps)> stop_when;
   // Data parallel over this group's ranks (null: one process). Rank r steps env copies
   // r * E/W .. (r+1) * E/W - 1 of the run's E (train.num_envs must divide by W) and
@@ -69,6 +70,8 @@ class Trainer {
   void open_outputs();  // metrics, progress line, log, evaluator
   TrainResult run_loop();
   void collect_and_train();
+  // algorithm_->train() at the current clocks, its updates into the open row.
+  void train_algorithm();
   // After each batch (and once at the end): evaluate, write a row, checkpoint, as due.
   void after_batch(bool last);
   void evaluate(MetricRow& row);

@@ -478,9 +478,13 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
 }
 
 std::vector<MetricRow> ModelBased::train(int64_t env_steps, int64_t /*episodes*/) {
+  std::vector<MetricRow> rows;
+  if (updates_pending()) {  // an interrupted call's (after a resume: the same batch's)
+    run_plan(rows);
+    if (updates_pending()) return rows;
+  }
   const int64_t new_steps = env_steps - last_env_steps_;
   last_env_steps_ = env_steps;
-  std::vector<MetricRow> rows;
   if (env_steps < options_.prefill_steps || replay_.size() == 0) {
     new_slots_.clear();
     return rows;
@@ -498,19 +502,30 @@ std::vector<MetricRow> ModelBased::train(int64_t env_steps, int64_t /*episodes*/
     rows.back()["time/heldout_ms"] = ms_since(t0);
   }
   new_slots_.clear();
-  for (int64_t i = 0; i < n_model; ++i) {
-    ImaginationStart starts;
-    rows.push_back(model_update(starts));
-    const int64_t phases = n_behaviour * (i + 1) / n_model - n_behaviour * i / n_model;
-    for (int64_t k = 0; k < phases; ++k) rows.push_back(behaviour_update(starts));
-  }
-  for (const auto& [k, v] : split_metrics()) rows.back()[k] = v;
-  if (act_calls_ > 0) {
+  plan_rounds_ = n_model;
+  plan_phases_ = n_behaviour;
+  plan_done_ = 0;
+  run_plan(rows);
+  if (act_calls_ > 0 && !rows.empty()) {
     rows.front()["time/act_ms"] = 1000.0 * act_seconds_ / static_cast<double>(act_calls_);
     act_seconds_ = 0;
     act_calls_ = 0;
   }
   return rows;
+}
+
+void ModelBased::run_plan(std::vector<MetricRow>& rows) {
+  const int64_t n_model = plan_rounds_, n_behaviour = plan_phases_;
+  for (; plan_done_ < n_model; ++plan_done_) {
+    if (interrupt_ && interrupt_()) return;
+    const int64_t i = plan_done_;
+    ImaginationStart starts;
+    rows.push_back(model_update(starts));
+    const int64_t phases = n_behaviour * (i + 1) / n_model - n_behaviour * i / n_model;
+    for (int64_t k = 0; k < phases; ++k) rows.push_back(behaviour_update(starts));
+  }
+  if (!rows.empty())
+    for (const auto& [k, v] : split_metrics()) rows.back()[k] = v;
 }
 
 std::vector<std::string> ModelBased::metric_names() const {
@@ -588,6 +603,8 @@ void ModelBased::save(torch::serialize::OutputArchive& archive) const {
     archive.write(name, torch::tensor(*value, torch::kInt64));
   for (const auto& [name, value] : reals())
     archive.write(name, torch::tensor(*value, torch::kFloat64));
+  for (const auto& [name, value] : plan())
+    archive.write(name, torch::tensor(*value, torch::kInt64));
 }
 
 void ModelBased::load(torch::serialize::InputArchive& archive) {
@@ -615,6 +632,10 @@ void ModelBased::load(torch::serialize::InputArchive& archive) {
     archive.read(name, value);
     *field = value.item<double>();
   }
+  for (const auto& [name, field] : plan()) {  // checkpoints of earlier builds: no plan pending
+    torch::Tensor value;
+    *field = archive.try_read(name, value) ? value.item<int64_t>() : 0;
+  }
   new_slots_.clear();
 }
 
@@ -623,6 +644,13 @@ std::vector<std::pair<std::string, int64_t*>> ModelBased::counters() const {
   return {{"last_env_steps", &self->last_env_steps_},
           {"model_updates", &self->model_updates_},
           {"behaviour_updates", &self->behaviour_updates_}};
+}
+
+std::vector<std::pair<std::string, int64_t*>> ModelBased::plan() const {
+  auto* self = const_cast<ModelBased*>(this);
+  return {{"plan_rounds", &self->plan_rounds_},
+          {"plan_phases", &self->plan_phases_},
+          {"plan_done", &self->plan_done_}};
 }
 
 std::vector<std::pair<std::string, double*>> ModelBased::reals() const {

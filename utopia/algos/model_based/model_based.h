@@ -17,6 +17,7 @@
 // is seen; the first step uses the zero state and a zero action, in acting and training.
 #pragma once
 
+#include <functional>
 #include <memory>
 #include <random>
 #include <vector>
@@ -45,6 +46,10 @@ class ModelBased final : public Algorithm {
            std::vector<int64_t>& actions) override;
   void observe(const data::EpisodeBatch& batch) override;
   std::vector<MetricRow> train(int64_t env_steps, int64_t episodes) override;
+  void set_interrupt(std::function<bool()> interrupt) override {
+    interrupt_ = std::move(interrupt);
+  }
+  bool updates_pending() const override { return plan_done_ < plan_rounds_; }
   std::vector<std::string> metric_names() const override;
   void save(torch::serialize::OutputArchive& archive) const override;
   void load(torch::serialize::InputArchive& archive) override;
@@ -99,10 +104,14 @@ class ModelBased final : public Algorithm {
   MetricRow evaluate_new_episodes(const std::vector<int64_t>& new_slots);
   // Mean split weights (w_x, w_y, w_z) per observation feature group (guided purifier).
   MetricRow split_metrics() const;
+  // Makes the rounds of the current plan not made yet (each a world-model update and its
+  // share of the behaviour phases), asking interrupt_ before each.
+  void run_plan(std::vector<MetricRow>& rows);
   // The counters and running sums a checkpoint holds, by checkpoint key (non-const
   // pointers: save() only reads through them).
   std::vector<std::pair<std::string, int64_t*>> counters() const;
   std::vector<std::pair<std::string, double*>> reals() const;
+  std::vector<std::pair<std::string, int64_t*>> plan() const;  // keys absent before plans
   // Non-const pointers: save() and parameter_snapshot() only read through them.
   std::vector<std::pair<std::string, torch::nn::Module*>> all_modules() const;
   std::vector<std::pair<std::string, torch::optim::Optimizer*>> all_optimizers() const;
@@ -130,6 +139,10 @@ class ModelBased final : public Algorithm {
   ModelReplay replay_;  // episodes with their acted-on model states and returns
   std::vector<int64_t> new_slots_;
   double model_credit_ = 0, behaviour_credit_ = 0;
+  // One batch's updates: plan_rounds_ world-model updates and plan_phases_ behaviour
+  // phases spread over them, plan_done_ rounds of which are made (all: no plan pending).
+  int64_t plan_rounds_ = 0, plan_phases_ = 0, plan_done_ = 0;
+  std::function<bool()> interrupt_;
   int64_t last_env_steps_ = 0, model_updates_ = 0, behaviour_updates_ = 0;
   double error_ema_ = -1;  // held-out one-step error, < 0 before the first measurement
   double act_seconds_ = 0;
