@@ -182,17 +182,25 @@ TEST_CASE("imagination: shapes, predicted action masks and termination", "[algos
   }
 }
 
+namespace {
+// A UTOPIA `algo` section small enough to train in a test in seconds.
+nlohmann::json tiny_utopia_algo(int64_t prefill_steps, double model_updates_per_step,
+                                double behaviour_updates_per_step) {
+  return {{"name", "utopia"},
+          {"prefill_steps", prefill_steps},
+          {"model_updates_per_step", model_updates_per_step},
+          {"behaviour_updates_per_step", behaviour_updates_per_step},
+          {"world_model",
+           {{"deter", 16}, {"hidden", 16}, {"groups", 4}, {"classes", 4}, {"embed", 16}}},
+          {"diffusion", {{"width", 16}}},
+          {"guidance", {{"hidden", 16}}},
+          {"behaviour", {{"starts", 32}, {"hidden", 16}}}};
+}
+}  // namespace
+
 TEST_CASE("a saved run's readers may set only how the policy acts", "[runner][utopia]") {
   auto config = test::small_qmix_config(150, 1);
-  config["algo"] = {{"name", "utopia"},
-                    {"prefill_steps", 60},
-                    {"model_updates_per_step", 0.05},
-                    {"behaviour_updates_per_step", 0.05},
-                    {"world_model",
-                     {{"deter", 16}, {"hidden", 16}, {"groups", 4}, {"classes", 4}, {"embed", 16}}},
-                    {"diffusion", {{"width", 16}}},
-                    {"guidance", {{"hidden", 16}}},
-                    {"behaviour", {{"starts", 32}, {"hidden", 16}}}};
+  config["algo"] = tiny_utopia_algo(60, 0.05, 0.05);
   const std::string dir = test::fresh_dir("utopia_acting_set");
   runner::TrainerOptions quiet;
   quiet.quiet = true;
@@ -259,15 +267,7 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
 TEST_CASE("UTOPIA: a train() call interrupted between its updates makes the rest after a reload",
           "[algos][resume][utopia]") {
   auto config = test::small_qmix_config(400, 1);
-  config["algo"] = {{"name", "utopia"},
-                    {"prefill_steps", 40},
-                    {"model_updates_per_step", 0.5},
-                    {"behaviour_updates_per_step", 0.25},
-                    {"world_model",
-                     {{"deter", 16}, {"hidden", 16}, {"groups", 4}, {"classes", 4}, {"embed", 16}}},
-                    {"diffusion", {{"width", 16}}},
-                    {"guidance", {{"hidden", 16}}},
-                    {"behaviour", {{"starts", 32}, {"hidden", 16}}}};
+  config["algo"] = tiny_utopia_algo(40, 0.5, 0.25);  // rounds of several updates per batch
   const auto x = runner::parse_experiment(config, "interrupted_plan");
   const auto spec = x.make_env()->spec();
   // Two learners fed the same episodes: one trains each batch whole, the other is
@@ -324,6 +324,16 @@ TEST_CASE("UTOPIA: a train() call interrupted between its updates makes the rest
   REQUIRE(reloaded->parameter_snapshot() == whole->parameter_snapshot());
   // Nothing more to make at the same clock.
   REQUIRE(reloaded->train(steps, 0).empty());
+
+  // A stop inside the last batch's updates: the budget is spent, yet the run is not done,
+  // and its resume ends as the uninterrupted run.
+  auto c = test::compare_resume(x, "interrupted_last_batch", x.train.env_steps);
+  REQUIRE(c.full_finished);
+  REQUIRE(c.stopped_early);
+  REQUIRE(c.stopped_mid_batch);
+  REQUIRE(c.resumed_finished);
+  REQUIRE(test::same_rows(c.full_rows, c.resumed_rows));
+  REQUIRE(c.full_parameters == c.resumed_parameters);
 }
 
 TEST_CASE("AgentHead equals a first layer on [features, agent input] per agent",

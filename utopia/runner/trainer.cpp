@@ -390,7 +390,8 @@ TrainResult Trainer::run_loop() {
   progress_->finish();
 
   TrainResult result;
-  result.finished = budget_spent();
+  // Stopped inside the last batch's updates: the budget is spent, the run is not done.
+  result.finished = budget_spent() && !algorithm_->updates_pending();
   result.summary = summary(result.finished);
   if (leader()) write_json_file((fs::path(run_dir_) / "summary.json").string(), result.summary);
   if (stopped) {
