@@ -5,8 +5,6 @@
 
 #include <cmath>
 #include <filesystem>
-#include <fstream>
-#include <iterator>
 #include <string>
 #include <vector>
 
@@ -36,12 +34,9 @@ inline ResumeComparison compare_resume(const runner::Experiment& x, const std::s
   auto stop = quiet;
   stop.stop_when = [stop_at](int64_t steps) { return steps >= stop_at; };
   c.stopped_early = !runner::train(x, parts, stop).finished;
-  {
-    std::ifstream log((fs::path(parts) / "log.txt").string());
-    const std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
-    c.stopped_mid_batch =
-        text.find("stopped in the middle of the last batch's updates") != std::string::npos;
-  }
+  c.stopped_mid_batch =
+      read_text((fs::path(parts) / "log.txt").string())
+          .find("stopped in the middle of the last batch's updates") != std::string::npos;
   auto resume = quiet;
   resume.resume = true;
   c.resumed_finished = runner::train(x, parts, resume).finished;

@@ -2,6 +2,8 @@
 #pragma once
 
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <string>
 
 #include <nlohmann/json.hpp>
@@ -9,6 +11,12 @@
 #include "utopia/runner/experiment.h"
 
 namespace utopia::test {
+
+// A text file's whole contents ("" when it cannot be read).
+inline std::string read_text(const std::string& path) {
+  std::ifstream in(path);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
 
 inline std::string fresh_dir(const std::string& name) {
   auto dir = std::filesystem::temp_directory_path() / ("utopia_test_" + name);

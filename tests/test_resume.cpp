@@ -217,9 +217,8 @@ TEST_CASE("a damaged, missing or foreign checkpoint is refused and nothing resta
   };
   REQUIRE(rows(empty).size() >= 2);
   REQUIRE(test::same_rows(rows(empty), rows(anew)));
-  std::ifstream log((fs::path(empty) / "log.txt").string());
-  std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
-  REQUIRE_THAT(text, Catch::Contains("has no checkpoint yet: starting it from the beginning"));
+  REQUIRE_THAT(test::read_text((fs::path(empty) / "log.txt").string()),
+               Catch::Contains("has no checkpoint yet: starting it from the beginning"));
 }
 
 TEST_CASE("a checkpoint of an earlier build, which lacks keys added since, still matches",

@@ -1,8 +1,6 @@
 // Every shipped experiment file is valid and runs end to end at a tiny budget.
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
-#include <iterator>
 #include <map>
 #include <string>
 
@@ -79,12 +77,9 @@ TEST_CASE("every shipped experiment file runs at a tiny budget", "[runner][exper
     REQUIRE(fs::exists(fs::path(dir) / "summary.json"));
     REQUIRE(fs::exists(fs::path(dir) / "metrics.csv"));
     REQUIRE(fs::exists(fs::path(dir) / "log.txt"));
-    {  // the log records what did the arithmetic (the run's threads are still set)
-      std::ifstream log((fs::path(dir) / "log.txt").string());
-      const std::string text((std::istreambuf_iterator<char>(log)),
-                             std::istreambuf_iterator<char>());
-      REQUIRE(text.find("  compute: " + runner::describe_compute() + "\n") != std::string::npos);
-    }
+    // The log records what did the arithmetic (the run's threads are still set).
+    REQUIRE(test::read_text((fs::path(dir) / "log.txt").string())
+                .find("  compute: " + runner::describe_compute() + "\n") != std::string::npos);
     auto rows = read_metrics_jsonl((fs::path(dir) / "metrics.jsonl").string());
     REQUIRE(rows.size() >= 1);  // one batch of many parallel episodes may pass the whole budget
     REQUIRE(std::isfinite(rows.back().at("eval/return_mean")));

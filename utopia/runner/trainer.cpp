@@ -73,10 +73,7 @@ Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions option
   if (group_) algorithm_->join(*group_);
   // A stop need not wait for the rest of a batch's updates (seconds on larger maps). Data
   // parallel ranks would have to agree on the update to stop at, so there they do wait.
-  if (!group_)
-    algorithm_->set_interrupt([this] {
-      return stop_requested() || (options_.stop_when && options_.stop_when(st_.env_steps));
-    });
+  if (!group_) algorithm_->set_interrupt([this] { return stop_asked_here(); });
   const int envs_per_rank = x.train.num_envs / world;
   runner_ = std::make_unique<EpisodeRunner>(x.make_env, envs_per_rank,
                                             derive_seed(x.train.seed, stream_id("train")),
@@ -143,8 +140,12 @@ void Trainer::check_same_parameters() {
   checked_at_updates_ = st_.updates;
 }
 
+bool Trainer::stop_asked_here() const {
+  return stop_requested() || (options_.stop_when && options_.stop_when(st_.env_steps));
+}
+
 bool Trainer::stop_now() {
-  const bool mine = stop_requested() || (options_.stop_when && options_.stop_when(st_.env_steps));
+  const bool mine = stop_asked_here();
   if (!group_) return mine;
   return group_->max(mine ? 1 : 0) > 0;
 }

@@ -78,9 +78,10 @@ class Trainer {
   void write_row(MetricRow& row);
   void save();
   bool budget_spent() const;
-  bool stop_now();           // a signal or stop_when, agreed by every rank
-  bool leader() const;       // writes the run's files (rank 0, or the one process)
-  void check_ranks_agree();  // same config (at start) on every rank
+  bool stop_asked_here() const;  // a signal or stop_when, in this process
+  bool stop_now();               // stop_asked_here(), agreed by every rank
+  bool leader() const;           // writes the run's files (rank 0, or the one process)
+  void check_ranks_agree();      // same config (at start) on every rank
   void check_same_parameters();
   double seconds_here() const;
   double sps_here() const;
