@@ -125,6 +125,7 @@ add_library(utopia_lib STATIC
   utopia/algos/model_based/purifier.cpp
   utopia/algos/model_based/sequence_chunks.cpp
   utopia/algos/model_based/model_replay.cpp
+  utopia/algos/model_based/real_episodes.cpp
   utopia/algos/model_based/world_model.cpp
   utopia/algos/model_based/imagination.cpp
   utopia/algos/model_based/model_based.cpp

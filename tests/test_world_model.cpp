@@ -224,14 +224,15 @@ TEST_CASE("a saved run's readers may set only how the policy acts", "[runner][ut
 TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted run",
           "[runner][resume][utopia]") {
   for (const char* purifier :
-       {"guided_diffusion", "guided_diffusion+h", "guided_diffusion+h+chunks", "shared_encoder",
-        "vae_shared", "identity", "diffusion"}) {
+       {"guided_diffusion", "guided_diffusion+h", "guided_diffusion+h+chunks",
+        "guided_diffusion+real", "shared_encoder", "vae_shared", "identity", "diffusion"}) {
     INFO("purifier " << purifier);
     const bool with_h = std::string(purifier).rfind("guided_diffusion+h", 0) == 0;
     const bool chunks = std::string(purifier) == "guided_diffusion+h+chunks";
+    const bool real = std::string(purifier) == "guided_diffusion+real";
     auto config = test::small_qmix_config(400, 2);
     config["algo"] = {{"name", "utopia"},
-                      {"purifier", with_h ? "guided_diffusion" : purifier},
+                      {"purifier", with_h || real ? "guided_diffusion" : purifier},
                       {"prefill_steps", 60},
                       {"model_updates_per_step", 0.05},
                       {"behaviour_updates_per_step", 0.05},
@@ -250,8 +251,17 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
       config["algo"]["behaviour"]["entropy_decay_env_steps"] = 300;
       config["algo"]["behaviour"]["actor_input"] = "decoded";
     }
+    if (real) {  // the update on real episodes every 3 (some pending at the stop)
+      config["algo"]["behaviour"]["real_episodes"] = 3;
+      config["algo"]["behaviour"]["real_epochs"] = 2;
+    }
     auto x = runner::parse_experiment(config, "utopia_resume");
     auto c = test::compare_resume(x, "utopia_resume", 200);
+    if (real) {
+      int64_t log_points = 0;  // of the 4, those past the prefill
+      for (const auto& row : c.full_rows) log_points += row.count("real/policy_loss");
+      REQUIRE(log_points >= 3);
+    }
     REQUIRE(c.full_finished);
     REQUIRE(c.stopped_early);
     REQUIRE(c.stopped_mid_batch);  // the stop came inside the updates of the batch past 200
@@ -334,6 +344,45 @@ TEST_CASE("UTOPIA: a train() call interrupted between its updates makes the rest
   REQUIRE(c.resumed_finished);
   REQUIRE(test::same_rows(c.full_rows, c.resumed_rows));
   REQUIRE(c.full_parameters == c.resumed_parameters);
+}
+
+TEST_CASE("UTOPIA: the update on real episodes starts from the acting policy's probabilities",
+          "[algos][utopia][real_episodes]") {
+  auto config = test::small_qmix_config(400, 2);
+  config["algo"] = tiny_utopia_algo(0, 0.0, 0.0);  // no imagination: the actor changes only here
+  config["algo"]["behaviour"]["real_episodes"] = 2;
+  config["algo"]["behaviour"]["real_epochs"] = 1;
+  const auto x = runner::parse_experiment(config, "real_update");
+  const auto spec = x.make_env()->spec();
+  auto learner = x.make_algorithm(spec, 7);
+  runner::EpisodeRunner runner(x.make_env, 2, 3);
+  int64_t steps = 0;
+  std::vector<MetricRow> updates;
+  for (int batch = 0; batch < 3; ++batch) {
+    data::EpisodeBatch episodes;
+    steps += runner.run(*learner, steps, true, &episodes).env_steps;
+    learner->observe(episodes);
+    for (const MetricRow& row : learner->train(steps, 0))
+      if (row.count("real/policy_loss")) updates.push_back(row);
+  }
+  // Each batch brings 2 episodes: one update per batch, on those 2.
+  REQUIRE(updates.size() == 3);
+  for (const MetricRow& row : updates) {
+    REQUIRE(row.at("real/episodes") == 2);
+    // One gradient step, its ratio taken against what acting recorded: the inputs and
+    // log-probabilities acting saw are those the update recomputes (up to rounding).
+    REQUIRE(std::abs(row.at("real/approx_kl")) < 1e-6);
+    REQUIRE(row.at("real/clipfrac") == 0);
+    REQUIRE(row.at("real/entropy") > 0.1);
+  }
+  // The update changed the actor between batches, and the later batches' records are
+  // still the acting policy's (not the first one's).
+  REQUIRE(updates[2].at("real/policy_loss") != updates[0].at("real/policy_loss"));
+  // Off, the learner logs no real/ columns.
+  config["algo"]["behaviour"]["real_episodes"] = 0;
+  REQUIRE(
+      runner::parse_experiment(config, "real_update_off").make_algorithm(spec, 7)->metric_names() !=
+      learner->metric_names());
 }
 
 TEST_CASE("AgentHead equals a first layer on [features, agent input] per agent",

@@ -18,6 +18,7 @@
 #include "utopia/algos/ppo/masks.h"
 #include "utopia/algos/ppo/ppo_update.h"
 #include "utopia/algos/serialize.h"
+#include "utopia/core/errors.h"
 #include "utopia/distributed/gradient_average.h"
 #include "utopia/distributed/group.h"
 
@@ -94,6 +95,8 @@ ModelBased::ModelBased(const envs::EnvSpec& spec, ModelBasedOptions options, uin
       actor_->parameters(), torch::optim::AdamOptions(b.lr).eps(1e-5));
   critic_optimizer_ = std::make_unique<torch::optim::Adam>(
       critic_->parameters(), torch::optim::AdamOptions(b.critic_lr).eps(1e-5));
+  real_episodes_ =
+      RealEpisodes({n_agents_, obs_dim_, n_actions_, world_model_->rssm->feature_dim(), limit_});
 }
 
 int64_t ModelBased::horizon() const {
@@ -113,6 +116,7 @@ void ModelBased::begin_episodes(int num_envs) {
   last_actions_.assign(static_cast<size_t>(num_envs * n_agents_), -1);
   const int64_t deter = options_.diffusion.condition_on_global ? options_.world_model.deter : 0;
   act_context_.assign(static_cast<size_t>(num_envs * (limit_ + 1) * deter), 0.0f);
+  if (options_.behaviour.real_episodes > 0) real_episodes_.begin(num_envs);
 }
 
 void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64_t env_steps,
@@ -141,9 +145,11 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
   stoch_ = noise_free ? world_model_->rssm->mode(posterior)
                       : world_model_->rssm->sample(posterior, noise);
   deter_ = h;
+  const bool record = options_.behaviour.real_episodes > 0;
   if (explore && env_steps < options_.prefill_steps) {
     std::vector<float> uniform(static_cast<size_t>(e * n * n_actions_), 0.0f);
     choose_masked_actions(uniform.data(), avail, e * n, n_actions_, true, rng_, probs_, actions);
+    if (record) real_episodes_.discard();
   } else {
     auto seen = options_.behaviour.actor_input == ActorInput::decoded
                     ? world_model_->decode(world_model_->features(deter_, stoch_))
@@ -152,6 +158,15 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
         std::get<0>(actor_->forward(modules::append_agent_id(seen), torch::Tensor())).contiguous();
     choose_masked_actions(logits.data_ptr<float>(), avail, e * n, n_actions_, explore, rng_, probs_,
                           actions);
+    if (record && !explore) real_episodes_.discard();
+    if (record && explore) {
+      auto unavailable = blob(avail, {e, n, n_actions_}, torch::kUInt8) == 0;
+      auto taken = blob(actions.data(), {e, n, 1}, torch::kInt64);
+      auto log_probs =
+          masked_log_softmax(logits.view({e, n, n_actions_}), unavailable).gather(2, taken);
+      real_episodes_.record(act_step_, seen, log_probs.squeeze(2),
+                            world_model_->features(deter_, stoch_));
+    }
   }
   std::copy(actions.begin(), actions.end(), last_actions_.begin());
   ++act_step_;
@@ -163,6 +178,7 @@ void ModelBased::observe(const data::EpisodeBatch& batch) {
   if (batch.n_episodes != act_envs_)
     throw std::logic_error("ModelBased::observe: the batch does not match the envs acted in");
   const std::vector<int64_t> slots = replay_.insert(batch, act_context_.data(), group_);
+  if (options_.behaviour.real_episodes > 0) real_episodes_.finish(batch);
   new_slots_.insert(new_slots_.end(), slots.begin(), slots.end());
   std::vector<int64_t> valid_rows;
   for (int64_t i = 0; i < batch.n_episodes; ++i)
@@ -402,21 +418,17 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
   {
     torch::NoGradGuard no_grad;
     auto raw = std::get<0>(critic_->forward(ib.features, torch::Tensor())).squeeze(-1);  // [S, H+1]
-    auto values = value_norm_->denormalize(raw);
-    advantages =
-        gae_advantages(ib.reward, ib.terminated, ib.alive, values, b.ppo.gamma, b.ppo.gae_lambda);
-    returns = advantages + values.slice(1, 0, horizon_now);
-    value_norm_->update(returns, ib.alive, group_);
-    m["imagination/return"] = mean_or_zero(returns.select(1, 0));
+    ValueTargets targets = value_targets(raw, ib.reward, ib.terminated, ib.alive);
+    m["imagination/return"] = mean_or_zero(targets.raw_returns.select(1, 0));
     m["imagination/length"] = mean_or_zero(ib.alive.sum(1));
     m["imagination/reward"] =
         ((ib.reward * ib.alive).sum() / ib.alive.sum().clamp_min(1)).item<double>();
     m["diagnostics/imagined_return"] = mean_or_zero(
         truncated_returns(ib.reward * ib.alive, b.ppo.gamma, horizon_now).select(1, 0));
     m["diagnostics/real_return"] = mean_or_zero(starts.real_return);
-    returns = value_norm_->normalize(returns);
+    returns = targets.returns;
     old_values = raw.slice(1, 0, horizon_now);
-    advantages = masked_normalize(advantages, ib.alive, group_);
+    advantages = targets.advantages;
     policy_mask = active_agent_mask(ib.unavailable.logical_not()) * ib.alive.unsqueeze(2);
   }
   m["imagination/horizon"] = static_cast<double>(horizon_now);
@@ -477,6 +489,70 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
   return m;
 }
 
+ModelBased::ValueTargets ModelBased::value_targets(const torch::Tensor& raw_values,
+                                                   const torch::Tensor& reward,
+                                                   const torch::Tensor& terminated,
+                                                   const torch::Tensor& alive) {
+  const auto& p = options_.behaviour.ppo;
+  auto values = value_norm_->denormalize(raw_values);
+  auto advantages = gae_advantages(reward, terminated, alive, values, p.gamma, p.gae_lambda);
+  ValueTargets t;
+  t.raw_returns = advantages + values.slice(1, 0, reward.size(1));
+  value_norm_->update(t.raw_returns, alive, group_);
+  t.returns = value_norm_->normalize(t.raw_returns);
+  t.advantages = masked_normalize(advantages, alive, group_);
+  return t;
+}
+
+MetricRow ModelBased::real_update() {
+  MetricRow m;
+  const auto& b = options_.behaviour;
+  const auto t0 = Clock::now();
+  const RealEpisodeBatch r = real_episodes_.take();
+  const int64_t episodes = r.reward.size(0);
+  torch::Tensor raw;
+  ValueTargets targets;
+  {
+    torch::NoGradGuard no_grad;
+    raw = std::get<0>(critic_->forward(r.features, torch::Tensor())).squeeze(-1);  // [E, T]
+    // After a time-limit cut the last step's value stands in for V(s_T): acting never saw
+    // s_T's model state. A terminal step does not bootstrap.
+    auto next = torch::cat({raw, torch::zeros({episodes, 1})}, 1);
+    next.scatter_(1, (r.last + 1).unsqueeze(1), raw.gather(1, r.last.unsqueeze(1)));
+    targets = value_targets(next, r.reward, r.terminated, r.filled);
+  }
+  PpoData data;
+  data.actor_inputs = modules::append_agent_id(r.actor_inputs);
+  data.unavailable = r.unavailable;
+  data.actions = r.actions;
+  data.old_log_probs = r.log_probs;
+  data.advantages = targets.advantages.unsqueeze(2).expand_as(r.log_probs);
+  data.policy_mask = active_agent_mask(r.unavailable.logical_not()) * r.filled.unsqueeze(2);
+  data.critic_inputs = r.features;
+  data.old_values = raw;
+  data.returns = targets.returns;
+  data.value_mask = r.filled;
+  const int64_t groups = std::min(b.real_mini_batch, episodes);
+  auto mini_batches = [&](int64_t /*epoch*/) {
+    auto order = torch::randperm(episodes, generator_, torch::kInt64);
+    std::vector<torch::Tensor> out;
+    for (int64_t g = 0; g < groups; ++g)
+      out.push_back(order.slice(0, g * episodes / groups, (g + 1) * episodes / groups));
+    return out;
+  };
+  PpoUpdateOptions update_options;
+  update_options.epochs = b.real_epochs;
+  update_options.loss = ppo_loss_options(b.ppo);
+  update_options.step = ppo_step_options(b.ppo, last_env_steps_);
+  for (const auto& [k, v] : ppo_update(data, actor_, *actor_optimizer_, critic_, *critic_optimizer_,
+                                       update_options, mini_batches))
+    m["real/" + k.substr(k.find('/') + 1)] = v;
+  m["real/episodes"] = static_cast<double>(episodes);
+  m["real/return"] = (r.reward * r.filled).sum(1).mean().item<double>();
+  m["time/real_ms"] = ms_since(t0);
+  return m;
+}
+
 std::vector<MetricRow> ModelBased::train(int64_t env_steps, int64_t /*episodes*/) {
   std::vector<MetricRow> rows;
   if (updates_pending()) {  // an interrupted call's (after a resume: the same batch's)
@@ -489,6 +565,9 @@ std::vector<MetricRow> ModelBased::train(int64_t env_steps, int64_t /*episodes*/
     new_slots_.clear();
     return rows;
   }
+  if (options_.behaviour.real_episodes > 0 &&
+      real_episodes_.pending() >= options_.behaviour.real_episodes)
+    rows.push_back(real_update());
   model_credit_ += static_cast<double>(new_steps) * options_.model_updates_per_step;
   behaviour_credit_ += static_cast<double>(new_steps) * options_.behaviour_updates_per_step;
   const auto n_model = static_cast<int64_t>(std::floor(model_credit_));
@@ -565,6 +644,12 @@ std::vector<std::string> ModelBased::metric_names() const {
                                     "time/heldout_ms"};
   if (options_.behaviour.ppo.entropy_schedule != EntropySchedule::constant)
     names.push_back("losses/entropy_coef");
+  if (options_.behaviour.real_episodes > 0)
+    for (const char* name :
+         {"real/policy_loss", "real/value_loss", "real/entropy", "real/approx_kl", "real/clipfrac",
+          "real/actor_grad_norm", "real/critic_grad_norm", "real/episodes", "real/return",
+          "time/real_ms"})
+      names.emplace_back(name);
   for (const auto& name : purifier_->metric_names()) names.push_back(name);
   if (purifier_->split_weights().defined())
     for (const auto& group : feature_groups_)
@@ -605,6 +690,7 @@ void ModelBased::save(torch::serialize::OutputArchive& archive) const {
     archive.write(name, torch::tensor(*value, torch::kFloat64));
   for (const auto& [name, value] : plan())
     archive.write(name, torch::tensor(*value, torch::kInt64));
+  if (options_.behaviour.real_episodes > 0) real_episodes_.save(archive);
 }
 
 void ModelBased::load(torch::serialize::InputArchive& archive) {
@@ -636,6 +722,7 @@ void ModelBased::load(torch::serialize::InputArchive& archive) {
     torch::Tensor value;
     *field = archive.try_read(name, value) ? value.item<int64_t>() : 0;
   }
+  if (options_.behaviour.real_episodes > 0) real_episodes_.load(archive);
   new_slots_.clear();
 }
 
@@ -661,6 +748,10 @@ std::vector<std::pair<std::string, double*>> ModelBased::reals() const {
 }
 
 void ModelBased::join(distributed::Group& group) {
+  if (options_.behaviour.real_episodes > 0)
+    throw ConfigError(
+        "algo.behaviour.real_episodes: the update on real episodes is made by one process; "
+        "set it to 0 for data-parallel training");
   group_ = &group;
   purifier_->join(group);
   std::vector<const torch::nn::Module*> modules;

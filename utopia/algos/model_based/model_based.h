@@ -8,6 +8,8 @@
 //      and the world model on the purified sequences;
 //   2. behaviour phase(s): imagine from that pass's posterior states and update the
 //      shared actor and the centralised critic by PPO (or Dreamer's actor-critic).
+// With behaviour.real_episodes, every that many collected episodes also train the actor
+// and the critic by PPO on the real episodes themselves.
 // Acting: h_t = GRU(h_{t-1}, z_{t-1}, a_{t-1}); purify o_t with h_t as context; the
 // posterior z_t from the embedded purified state; a_i ~ pi(. | o^_i, id) under the
 // true availability mask. The first `prefill_steps` env steps act uniformly at random.
@@ -33,6 +35,7 @@
 #include "utopia/algos/model_based/model_based_options.h"
 #include "utopia/algos/model_based/model_replay.h"
 #include "utopia/algos/model_based/purifier.h"
+#include "utopia/algos/model_based/real_episodes.h"
 #include "utopia/algos/model_based/world_model.h"
 
 namespace utopia::algos {
@@ -99,6 +102,16 @@ class ModelBased final : public Algorithm {
   at::Generator& update_generator() { return group_ ? shared_generator_ : generator_; }
   MetricRow model_update(ImaginationStart& starts);
   MetricRow behaviour_update(const ImaginationStart& starts);
+  MetricRow real_update();  // PPO on the pending real episodes (behaviour.real_episodes)
+  struct ValueTargets {
+    torch::Tensor advantages;   // normalised over `alive`
+    torch::Tensor returns;      // in the critic's scale
+    torch::Tensor raw_returns;  // in the reward's scale
+  };
+  // GAE over trajectories [S, H] from the critic's raw outputs [S, H+1]; updates the value
+  // normaliser with the returns.
+  ValueTargets value_targets(const torch::Tensor& raw_values, const torch::Tensor& reward,
+                             const torch::Tensor& terminated, const torch::Tensor& alive);
   // The newest episodes (not yet trained on) as a held-out set: the world model's loss per
   // head on them and, with the dynamic horizon, the one-step error that sets it.
   MetricRow evaluate_new_episodes(const std::vector<int64_t>& new_slots);
@@ -150,7 +163,8 @@ class ModelBased final : public Algorithm {
   // Acting state per env.
   torch::Tensor deter_, stoch_;
   std::vector<int64_t> last_actions_;
-  std::vector<float> act_context_;  // [num_envs, T+1, deter] h_t as acted on
+  std::vector<float> act_context_;                  // [num_envs, T+1, deter] h_t as acted on
+  RealEpisodes real_episodes_{RealEpisodeShape{}};  // behaviour.real_episodes > 0 only
   int64_t act_step_ = 0;
   int act_envs_ = 0;
   std::vector<double> probs_;

@@ -119,6 +119,9 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
                     {{"purified", ActorInput::purified}, {"decoded", ActorInput::decoded}});
   p.greedy_noise = b.enum_choice("greedy_noise", p.greedy_noise,
                                  {{"sampled", GreedyNoise::sampled}, {"none", GreedyNoise::none}});
+  p.real_episodes = b.integer("real_episodes", p.real_episodes, 0, 1 << 20);
+  p.real_epochs = b.integer("real_epochs", p.real_epochs, 1, 10000);
+  p.real_mini_batch = b.integer("real_mini_batch", p.real_mini_batch, 1, 1 << 20);
   return o;
 }
 

@@ -132,6 +132,14 @@ struct BehaviourConfig {
   double avail_threshold = 0.5;  // predicted availability above this is available
   ActorInput actor_input = ActorInput::purified;
   GreedyNoise greedy_noise = GreedyNoise::sampled;
+  // After every `real_episodes` episodes the actor collected (prefill's excluded), one PPO
+  // update of the actor and the critic on those episodes themselves, MAPPO's update beside
+  // imagination's: the old log-probabilities are the acting policy's, the critic values the
+  // posterior model states acting saw, `real_epochs` epochs of `real_mini_batch`
+  // mini-batches. 0: imagination only (the paper's method).
+  int64_t real_episodes = 0;
+  int64_t real_epochs = 15;
+  int64_t real_mini_batch = 1;
 };
 
 struct ModelBasedOptions {
