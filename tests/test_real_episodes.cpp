@@ -54,14 +54,19 @@ void record_steps(algos::RealEpisodes& e) {
   }
 }
 
+// One batch of the two episodes, every step the actor's.
+void keep_two_episodes(algos::RealEpisodes& e) {
+  e.begin(2);
+  record_steps(e);
+  e.finish(two_episodes());
+}
+
 }  // namespace
 
 TEST_CASE("real episodes: padded with their masks, termination and acting records",
           "[algos][real_episodes]") {
   auto e = make_episodes();
-  e.begin(2);
-  record_steps(e);
-  e.finish(two_episodes());
+  keep_two_episodes(e);
   REQUIRE(e.pending() == 2);
   const algos::RealEpisodeBatch r = e.take();
   REQUIRE(e.pending() == 0);
@@ -90,9 +95,7 @@ TEST_CASE("real episodes: a batch with a step not the actor's is not kept",
   e.discard();  // say, prefill's uniform actions at step 0
   e.finish(two_episodes());
   REQUIRE(e.pending() == 0);
-  e.begin(2);  // the next batch is kept again
-  record_steps(e);
-  e.finish(two_episodes());
+  keep_two_episodes(e);  // the next batch is kept again
   REQUIRE(e.pending() == 2);
   e.finish(two_episodes());  // finished once only
   REQUIRE(e.pending() == 2);
@@ -101,9 +104,7 @@ TEST_CASE("real episodes: a batch with a step not the actor's is not kept",
 TEST_CASE("real episodes: pending ones survive a checkpoint, a corrupt one is refused",
           "[algos][real_episodes][resume]") {
   auto e = make_episodes();
-  e.begin(2);
-  record_steps(e);
-  e.finish(two_episodes());
+  keep_two_episodes(e);
   std::stringstream saved;
   {
     torch::serialize::OutputArchive archive;

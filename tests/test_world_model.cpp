@@ -369,8 +369,10 @@ TEST_CASE("UTOPIA: the update on real episodes starts from the acting policy's p
   REQUIRE(updates.size() == 3);
   for (const MetricRow& row : updates) {
     REQUIRE(row.at("real/episodes") == 2);
-    // One gradient step, its ratio taken against what acting recorded: the inputs and
-    // log-probabilities acting saw are those the update recomputes (up to rounding).
+    // Nothing moved the actor between acting and the update: the inputs and
+    // log-probabilities acting recorded are those the update recomputes (up to rounding),
+    // and its one gradient step starts at a ratio of 1.
+    REQUIRE(std::abs(row.at("real/acting_drift")) < 1e-6);
     REQUIRE(std::abs(row.at("real/approx_kl")) < 1e-6);
     REQUIRE(row.at("real/clipfrac") == 0);
     REQUIRE(row.at("real/entropy") > 0.1);

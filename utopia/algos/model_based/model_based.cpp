@@ -525,9 +525,20 @@ MetricRow ModelBased::real_update() {
   data.actor_inputs = modules::append_agent_id(r.actor_inputs);
   data.unavailable = r.unavailable;
   data.actions = r.actions;
-  data.old_log_probs = r.log_probs;
-  data.advantages = targets.advantages.unsqueeze(2).expand_as(r.log_probs);
   data.policy_mask = active_agent_mask(r.unavailable.logical_not()) * r.filled.unsqueeze(2);
+  {
+    // How far the actor moved since it acted: mean log pi_acting - log pi_now of the
+    // actions taken (an estimate of KL(acting || now)).
+    torch::NoGradGuard no_grad;
+    auto now = masked_log_softmax(std::get<0>(actor_->forward(data.actor_inputs, torch::Tensor())),
+                                  r.unavailable)
+                   .gather(3, r.actions.unsqueeze(3))
+                   .squeeze(3);
+    m["real/acting_drift"] = ((r.log_probs - now) * data.policy_mask).sum().item<double>() /
+                             data.policy_mask.sum().clamp_min(1).item<double>();
+    data.old_log_probs = b.real_ratio == RealRatio::acting ? r.log_probs : now;
+  }
+  data.advantages = targets.advantages.unsqueeze(2).expand_as(r.log_probs);
   data.critic_inputs = r.features;
   data.old_values = raw;
   data.returns = targets.returns;
@@ -648,7 +659,7 @@ std::vector<std::string> ModelBased::metric_names() const {
     for (const char* name :
          {"real/policy_loss", "real/value_loss", "real/entropy", "real/approx_kl", "real/clipfrac",
           "real/actor_grad_norm", "real/critic_grad_norm", "real/episodes", "real/return",
-          "time/real_ms"})
+          "real/acting_drift", "time/real_ms"})
       names.emplace_back(name);
   for (const auto& name : purifier_->metric_names()) names.push_back(name);
   if (purifier_->split_weights().defined())

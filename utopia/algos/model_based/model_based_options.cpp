@@ -122,6 +122,8 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   p.real_episodes = b.integer("real_episodes", p.real_episodes, 0, 1 << 20);
   p.real_epochs = b.integer("real_epochs", p.real_epochs, 1, 10000);
   p.real_mini_batch = b.integer("real_mini_batch", p.real_mini_batch, 1, 1 << 20);
+  p.real_ratio = b.enum_choice("real_ratio", p.real_ratio,
+                               {{"acting", RealRatio::acting}, {"proximal", RealRatio::proximal}});
   return o;
 }
 

@@ -46,6 +46,12 @@ enum class ActorInput { purified, decoded };
 // policy a function of the observations alone: the purifier starts from the scaled
 // observation and follows the reverse process's means, the posterior takes its mode.
 enum class GreedyNoise { sampled, none };
+// The policy the update on real episodes clips its ratio around. `acting`: the one that
+// collected them (PPO's ratio against the behaviour policy). `proximal`: the actor as the
+// update starts (decoupled PPO, Hilton et al. 2021, with the acting policy's importance
+// weight left out): imagination's phases move the actor between acting and this update,
+// and around the acting policy that drift alone fills the clip range.
+enum class RealRatio { acting, proximal };
 enum class BehaviourAlgo {
   ppo,
   actor_critic,  // Dreamer-style REINFORCE on lambda-returns
@@ -140,6 +146,7 @@ struct BehaviourConfig {
   int64_t real_episodes = 0;
   int64_t real_epochs = 15;
   int64_t real_mini_batch = 1;
+  RealRatio real_ratio = RealRatio::acting;
 };
 
 struct ModelBasedOptions {
