@@ -276,6 +276,56 @@ TEST_CASE("UTOPIA on 2 ranks takes the steps one process takes on the same globa
   CHECK(two_ranks_against_one(one_start, episodes, 1).largest < 1e-5);
 }
 
+// The update on real episodes in data parallel: each rank acts in its own envs and
+// trains on the episodes it collected, the gradients averaged. Without the average each
+// rank's actor would follow its own episodes and the ranks would differ.
+TEST_CASE("UTOPIA's update on real episodes on 2 ranks: own episodes, one step for both",
+          "[distributed][real_episodes]") {
+  auto x = runner::parse_experiment(
+      {{"env", {{"name", "mmdp"}, {"wrappers", {{{"name", "distractors"}, {"k", 2}}}}}},
+       {"algo",
+        {{"name", "utopia"},
+         {"prefill_steps", 0},
+         {"model_updates_per_step", 0.0},
+         {"behaviour_updates_per_step", 0.0},
+         {"world_model",
+          {{"deter", 16}, {"hidden", 16}, {"embed", 16}, {"groups", 4}, {"classes", 4}}},
+         {"diffusion", {{"width", 16}}},
+         {"guidance", {{"hidden", 16}}},
+         {"behaviour",
+          {{"hidden", 16}, {"real_episodes", 2}, {"real_epochs", 2}, {"real_mini_batch", 2}}}}}},
+      "utopia_real");
+  const auto spec = x.make_env()->spec();
+  std::vector<std::unique_ptr<algos::Algorithm>> ranks;
+  for (int r = 0; r < 2; ++r) {
+    torch::manual_seed(3);
+    ranks.push_back(x.make_algorithm(spec, 7 + static_cast<uint64_t>(r)));
+  }
+  const auto initial = ranks[0]->parameter_snapshot();
+  std::vector<std::vector<double>> episodes(2);
+  on_ranks(2, [&](Group& group) {
+    const int r = group.rank();
+    auto& algorithm = *ranks[static_cast<size_t>(r)];
+    algorithm.join(group);
+    runner::EpisodeRunner runner(x.make_env, 2, 11 + 2 * r);  // each rank's own envs
+    int64_t steps = 0;
+    for (int batch = 0; batch < 2; ++batch) {
+      data::EpisodeBatch collected;
+      steps += group.sum(runner.run(algorithm, steps, true, &collected).env_steps);
+      algorithm.observe(collected);
+      for (const MetricRow& row : algorithm.train(steps, 0))
+        if (row.count("real/episodes"))
+          episodes[static_cast<size_t>(r)].push_back(row.at("real/episodes"));
+    }
+  });
+  // One update per batch on each rank, on its own 2 episodes.
+  REQUIRE(episodes[0] == std::vector<double>{2, 2});
+  REQUIRE(episodes[1] == std::vector<double>{2, 2});
+  const auto a = ranks[0]->parameter_snapshot(), b = ranks[1]->parameter_snapshot();
+  REQUIRE(a != initial);
+  REQUIRE(a == b);  // the ranks agree to the bit
+}
+
 TEST_CASE("a rank that leaves makes the other's collective fail, naming it", "[distributed]") {
   std::atomic<bool> failed{false};
   std::string message;

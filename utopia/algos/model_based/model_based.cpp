@@ -18,7 +18,6 @@
 #include "utopia/algos/ppo/masks.h"
 #include "utopia/algos/ppo/ppo_update.h"
 #include "utopia/algos/serialize.h"
-#include "utopia/core/errors.h"
 #include "utopia/distributed/gradient_average.h"
 #include "utopia/distributed/group.h"
 
@@ -543,7 +542,8 @@ MetricRow ModelBased::real_update() {
   data.old_values = raw;
   data.returns = targets.returns;
   data.value_mask = r.filled;
-  const int64_t groups = std::min(b.real_mini_batch, episodes);
+  // Ranks split their own episodes into as many mini-batches, as MAPPO's do.
+  const int64_t groups = std::min(b.real_mini_batch, group_ ? group_->min(episodes) : episodes);
   auto mini_batches = [&](int64_t /*epoch*/) {
     auto order = torch::randperm(episodes, generator_, torch::kInt64);
     std::vector<torch::Tensor> out;
@@ -555,6 +555,7 @@ MetricRow ModelBased::real_update() {
   update_options.epochs = b.real_epochs;
   update_options.loss = ppo_loss_options(b.ppo);
   update_options.step = ppo_step_options(b.ppo, last_env_steps_);
+  update_options.step.group = group_;
   for (const auto& [k, v] : ppo_update(data, actor_, *actor_optimizer_, critic_, *critic_optimizer_,
                                        update_options, mini_batches))
     m["real/" + k.substr(k.find('/') + 1)] = v;
@@ -576,9 +577,13 @@ std::vector<MetricRow> ModelBased::train(int64_t env_steps, int64_t /*episodes*/
     new_slots_.clear();
     return rows;
   }
-  if (options_.behaviour.real_episodes > 0 &&
-      real_episodes_.pending() >= options_.behaviour.real_episodes)
-    rows.push_back(real_update());
+  if (options_.behaviour.real_episodes > 0) {
+    // Data-parallel ranks update together, each on its own episodes (gradients averaged),
+    // once every rank holds enough.
+    const int64_t pending = real_episodes_.pending();
+    if ((group_ ? group_->min(pending) : pending) >= options_.behaviour.real_episodes)
+      rows.push_back(real_update());
+  }
   model_credit_ += static_cast<double>(new_steps) * options_.model_updates_per_step;
   behaviour_credit_ += static_cast<double>(new_steps) * options_.behaviour_updates_per_step;
   const auto n_model = static_cast<int64_t>(std::floor(model_credit_));
@@ -759,10 +764,6 @@ std::vector<std::pair<std::string, double*>> ModelBased::reals() const {
 }
 
 void ModelBased::join(distributed::Group& group) {
-  if (options_.behaviour.real_episodes > 0)
-    throw ConfigError(
-        "algo.behaviour.real_episodes: the update on real episodes is made by one process; "
-        "set it to 0 for data-parallel training");
   group_ = &group;
   purifier_->join(group);
   std::vector<const torch::nn::Module*> modules;

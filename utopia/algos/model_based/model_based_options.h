@@ -142,7 +142,8 @@ struct BehaviourConfig {
   // update of the actor and the critic on those episodes themselves, MAPPO's update beside
   // imagination's: the old log-probabilities are the acting policy's, the critic values the
   // posterior model states acting saw, `real_epochs` epochs of `real_mini_batch`
-  // mini-batches. 0: imagination only (the paper's method).
+  // mini-batches. 0: imagination only (the paper's method). Data parallel: each rank's own
+  // episodes, the gradients averaged over the ranks.
   int64_t real_episodes = 0;
   int64_t real_epochs = 15;
   int64_t real_mini_batch = 1;
