@@ -303,6 +303,7 @@ TEST_CASE("UTOPIA's update on real episodes on 2 ranks: own episodes, one step f
   }
   const auto initial = ranks[0]->parameter_snapshot();
   std::vector<std::vector<double>> episodes(2);
+  std::vector<std::vector<float>> observed(2);
   on_ranks(2, [&](Group& group) {
     const int r = group.rank();
     auto& algorithm = *ranks[static_cast<size_t>(r)];
@@ -313,6 +314,8 @@ TEST_CASE("UTOPIA's update on real episodes on 2 ranks: own episodes, one step f
       data::EpisodeBatch collected;
       steps += group.sum(runner.run(algorithm, steps, true, &collected).env_steps);
       algorithm.observe(collected);
+      auto& seen = observed[static_cast<size_t>(r)];
+      seen.insert(seen.end(), collected.obs.begin(), collected.obs.end());
       for (const MetricRow& row : algorithm.train(steps, 0))
         if (row.count("real/episodes"))
           episodes[static_cast<size_t>(r)].push_back(row.at("real/episodes"));
@@ -321,6 +324,7 @@ TEST_CASE("UTOPIA's update on real episodes on 2 ranks: own episodes, one step f
   // One update per batch on each rank, on its own 2 episodes.
   REQUIRE(episodes[0] == std::vector<double>{2, 2});
   REQUIRE(episodes[1] == std::vector<double>{2, 2});
+  REQUIRE(observed[0] != observed[1]);  // the ranks trained on different episodes
   const auto a = ranks[0]->parameter_snapshot(), b = ranks[1]->parameter_snapshot();
   REQUIRE(a != initial);
   REQUIRE(a == b);  // the ranks agree to the bit
