@@ -1,6 +1,7 @@
 #include "modules/guidance_model.h"
 
 #include <algorithm>
+#include <stdexcept>
 
 #include <torch/torch.h>
 
@@ -61,29 +62,39 @@ torch::Tensor GuidanceModelImpl::value(const torch::Tensor& obs) {
 
 GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
   GuidanceLosses out;
-  auto mask = in.mask;
-  const auto count = mask.sum().clamp_min(1.0);
-  auto masked_mean = [&](const torch::Tensor& per_row) { return (per_row * mask).sum() / count; };
+  const bool held_out = options_.split_test == SplitTest::held_out;
+  if (held_out && !in.held_out.defined())
+    throw std::invalid_argument("GuidanceModel: the held-out split test needs batch.held_out");
+  auto masked_mean = [](const torch::Tensor& per_row, const torch::Tensor& mask) {
+    return (per_row * mask).sum() / mask.sum().clamp_min(1.0);
+  };
+  const auto predictor_rows = held_out ? in.mask * (1 - in.held_out) : in.mask;
+  const auto split_rows = held_out ? in.mask * in.held_out : in.mask;
 
   // Predictors: accuracy on the full observations.
   auto t_full = transition(in.obs, in.joint_action);
   auto r_full = reward(in.obs, in.joint_action);
   auto v_full = value(in.obs);
-  auto t_loss = masked_mean((t_full - in.next_obs).pow(2).sum({1, 2}));
-  auto r_loss = masked_mean((r_full - in.reward).pow(2));
-  auto v_loss = masked_mean((v_full - in.value_target).pow(2));
+  auto t_loss = masked_mean((t_full - in.next_obs).pow(2).sum({1, 2}), predictor_rows);
+  auto r_loss = masked_mean((r_full - in.reward).pow(2), predictor_rows);
+  auto v_loss = masked_mean((v_full - in.value_target).pow(2), predictor_rows);
   out.predictors = t_loss + r_loss + v_loss;
 
-  // Split: the divergences of the predictors when a part is dropped, against their
-  // own full-observation outputs held fixed.
+  // Split: what the predictors lose when a part is dropped, measured against their own
+  // full-observation outputs held fixed (divergence) or against the real targets.
+  const auto t_target = held_out ? in.next_obs : t_full.detach();
+  const auto r_target = held_out ? in.reward : r_full.detach();
+  const auto v_target = held_out ? in.value_target : v_full.detach();
   auto w = agent_weights().unsqueeze(0);  // [1, N, O, 3]
   auto keep_without_y = w.select(3, 0) + w.select(3, 2);
   auto keep_without_z = w.select(3, 0) + w.select(3, 1);
   auto y_term = masked_mean(
-      (transition(keep_without_y * in.obs, in.joint_action) - t_full.detach()).pow(2).sum({1, 2}));
+      (transition(keep_without_y * in.obs, in.joint_action) - t_target).pow(2).sum({1, 2}),
+      split_rows);
   auto z_obs = keep_without_z * in.obs;
-  auto z_term = masked_mean((reward(z_obs, in.joint_action) - r_full.detach()).pow(2) +
-                            (value(z_obs) - v_full.detach()).pow(2));
+  auto z_term = masked_mean(
+      (reward(z_obs, in.joint_action) - r_target).pow(2) + (value(z_obs) - v_target).pow(2),
+      split_rows);
   auto bottleneck = options_.beta * w.select(3, 0).sum();
   out.split = y_term + z_term + bottleneck;
   out.transition = t_loss.item<double>();

@@ -6,10 +6,17 @@
 // Predictors, trained for accuracy on full observations against targets that do not
 // depend on the split: T(o_i, a, id) -> o_i' (next normalised obs), R(o_1..o_n, a) -> r,
 // V(o_1..o_n) -> G (discounted return).
-// Split loss (gradient to the split only; the predictors act as fixed critics):
+// Split loss (gradient to the split only; the predictors act as fixed critics), in one
+// of two tests (SplitTest):
+//  divergence, the design's: the predictors' change when a part is dropped,
 //   || T((w_x+w_z) o, a) - T(o, a) ||^2                    y does not move the transition
 //   + || R((w_x+w_y) o, a) - R(o, a) ||^2 + || V((w_x+w_y) o) - V(o) ||^2   z: no reward
-//   + beta * sum_f w_x[f]                                   the bottleneck
+//  held_out: the predictors' error against the real targets, on episodes they are not
+//   trained on, when a part is dropped,
+//   || T((w_x+w_z) o, a) - o' ||^2 + || R((w_x+w_y) o, a) - r ||^2 + || V((w_x+w_y) o) - G ||^2.
+//   A predictor that has fitted a distractor to its own training episodes does worse on
+//   the others with it than without it, so the split drops what the divergence test keeps.
+//  Both add the bottleneck beta * sum_f w_x[f].
 // Purity: log p(O=1 | x) = -sum_f (w_y[f] + w_z[f]) x_f^2, gradient -2 (w_y + w_z) x.
 #pragma once
 
@@ -22,6 +29,11 @@
 
 namespace utopia::modules {
 
+enum class SplitTest {
+  divergence,  // against the predictors' own full-observation outputs
+  held_out,    // against the real targets, on rows the predictors are not trained on
+};
+
 struct GuidanceModelOptions {
   int64_t n_agents = 0;
   int64_t obs_dim = 0;
@@ -31,6 +43,7 @@ struct GuidanceModelOptions {
   double beta = 1e-2;  // bottleneck weight on sum_f w_x[f]
   double initial_x_logit =
       2.0;  // w_x starts at e^2 / (e^2 + 2) = 0.79: little purification untrained
+  SplitTest split_test = SplitTest::divergence;
 };
 
 // One batch of transitions for the guidance model, all features normalised.
@@ -41,6 +54,9 @@ struct GuidanceBatch {
   torch::Tensor reward;        // [B] normalised
   torch::Tensor value_target;  // [B] normalised discounted return
   torch::Tensor mask;          // [B] 1 for real steps
+  // [B] 1 for the rows of the episodes the split is tested on and the predictors are
+  // not trained on (SplitTest::held_out; unused by the divergence test).
+  torch::Tensor held_out;
 };
 
 struct GuidanceLosses {

@@ -162,10 +162,66 @@ TEST_CASE("guided sampling pulls a noise feature to its mean and keeps a task fe
     }
 }
 
-TEST_CASE("the learned split moves mmdp's AR(1) distractors out of x and keeps the task",
-          "[algos][guidance][learning]") {
-  // 1600 random-policy episodes of mmdp (-1, 20) with 4 distractors per agent; 6000
-  // split steps (Adam 1e-3 predictors, 1e-2 split, as the design's prototype).
+TEST_CASE("the held-out split test trains the predictors on one half, tests on the other",
+          "[modules][guidance]") {
+  // Split logits of 50 for x: w_x = 1 in float, so dropping a part keeps the observation
+  // whole and the split loss is the predictors' own error (held-out) or zero (divergence).
+  auto make = [](modules::SplitTest test) {
+    torch::manual_seed(5);
+    modules::GuidanceModelOptions o;
+    o.n_agents = 2;
+    o.obs_dim = 3;
+    o.n_actions = 2;
+    o.hidden = 8;
+    o.split_test = test;
+    modules::GuidanceModel model(o);
+    torch::NoGradGuard no_grad;
+    model->split_parameters()[0].select(2, 0).fill_(50.0);
+    return model;
+  };
+  auto divergence = make(modules::SplitTest::divergence);
+  auto held_out = make(modules::SplitTest::held_out);
+  torch::manual_seed(6);
+  modules::GuidanceBatch b;
+  b.obs = torch::randn({6, 2, 3});
+  b.next_obs = torch::randn({6, 2, 3});
+  b.joint_action = torch::one_hot(torch::randint(0, 2, {6, 2}), 2).flatten(1).to(torch::kFloat32);
+  b.reward = torch::randn({6});
+  b.value_target = torch::randn({6});
+  b.mask = torch::tensor({1.f, 1.f, 1.f, 1.f, 0.f, 1.f});
+  b.held_out = torch::tensor({0.f, 1.f, 0.f, 1.f, 1.f, 0.f});
+  const double bottleneck = 1e-2 * 2 * 3;  // beta * sum_f w_x over both agents
+
+  auto on_rows = [&](const torch::Tensor& rows) {
+    modules::GuidanceBatch part = b;
+    part.mask = rows;
+    return divergence->losses(part);
+  };
+  const auto trained = on_rows(b.mask * (1 - b.held_out));  // rows 0, 2, 5
+  const auto tested = on_rows(b.mask * b.held_out);         // rows 1, 3
+  const auto l = held_out->losses(b);
+  CHECK(l.predictors.item<double>() == Approx(trained.predictors.item<double>()).epsilon(1e-6));
+  CHECK(l.bottleneck == Approx(bottleneck));
+  CHECK(l.split.item<double>() - l.bottleneck ==
+        Approx(tested.predictors.item<double>()).epsilon(1e-5));
+  // The divergence test against itself: nothing changes when nothing is dropped.
+  const auto d = divergence->losses(b);
+  CHECK(d.split.item<double>() - d.bottleneck == Approx(0.0).margin(1e-6));
+
+  b.held_out = torch::Tensor();
+  REQUIRE_THROWS_WITH(held_out->losses(b), Catch::Contains("needs batch.held_out"));
+}
+
+namespace {
+struct SplitOutcome {
+  double noise_x_max = 0, task_x_mean = 0;
+  torch::Tensor w_x;  // [N, O]
+};
+
+// Random-policy episodes of mmdp (-1, 20) with 4 distractors per agent, then 6000 split
+// steps (Adam 1e-3 predictors, 1e-2 split, as the design's prototype). The held-out test's
+// rows are the odd episodes.
+SplitOutcome train_split_on_mmdp(int rounds, modules::SplitTest test) {
   torch::manual_seed(1);
   auto x = runner::parse_experiment({{"env",
                                       {{"name", "mmdp"},
@@ -176,22 +232,24 @@ TEST_CASE("the learned split moves mmdp's AR(1) distractors out of x and keeps t
                                     "split");
   const auto spec = x.make_env()->spec();
   auto policy = x.make_algorithm(spec, 3);
-  runner::EpisodeRunner runner(x.make_env, 40, 7);
+  const int64_t e = 40;
+  runner::EpisodeRunner runner(x.make_env, static_cast<int>(e), 7);
   const int64_t n = spec.n_agents, o = spec.obs_dim, a = spec.n_actions, limit = spec.episode_limit;
-  std::vector<torch::Tensor> obs, next, act, rew, ret;
+  std::vector<torch::Tensor> obs, next, act, rew, ret, odd;
   data::EpisodeBatch batch;
-  for (int round = 0; round < 40; ++round) {
+  for (int round = 0; round < rounds; ++round) {
     runner.run(*policy, 0, true, &batch);
-    auto ob = torch::from_blob(batch.obs.data(), {40, limit + 1, n, o}).clone();
-    auto ac = torch::from_blob(batch.actions.data(), {40, limit, n}, torch::kInt64).clone();
-    auto r = torch::from_blob(batch.reward.data(), {40, limit}).clone();
-    auto filled = torch::from_blob(batch.filled.data(), {40, limit}).clone();
-    auto g = torch::zeros({40, limit});
-    auto running = torch::zeros({40});
+    auto ob = torch::from_blob(batch.obs.data(), {e, limit + 1, n, o}).clone();
+    auto ac = torch::from_blob(batch.actions.data(), {e, limit, n}, torch::kInt64).clone();
+    auto r = torch::from_blob(batch.reward.data(), {e, limit}).clone();
+    auto filled = torch::from_blob(batch.filled.data(), {e, limit}).clone();
+    auto g = torch::zeros({e, limit});
+    auto running = torch::zeros({e});
     for (int64_t t = limit - 1; t >= 0; --t) {
       running = r.select(1, t) + 0.99 * running * filled.select(1, t);
       g.select(1, t).copy_(running);
     }
+    auto odd_episode = (torch::arange(e) % 2).to(torch::kFloat32).unsqueeze(1).expand({e, limit});
     auto rows = filled.flatten().nonzero().squeeze(1);
     obs.push_back(ob.slice(1, 0, limit).flatten(0, 1).index_select(0, rows));
     next.push_back(ob.slice(1, 1).flatten(0, 1).index_select(0, rows));
@@ -199,9 +257,10 @@ TEST_CASE("the learned split moves mmdp's AR(1) distractors out of x and keeps t
         torch::one_hot(ac.flatten(0, 1).index_select(0, rows), a).flatten(1).to(torch::kFloat32));
     rew.push_back(r.flatten().index_select(0, rows));
     ret.push_back(g.flatten().index_select(0, rows));
+    odd.push_back(odd_episode.flatten().index_select(0, rows));
   }
   auto all_obs = torch::cat(obs), all_next = torch::cat(next), all_act = torch::cat(act);
-  auto all_rew = torch::cat(rew), all_ret = torch::cat(ret);
+  auto all_rew = torch::cat(rew), all_ret = torch::cat(ret), all_odd = torch::cat(odd);
   auto mean = all_obs.mean(0), std = all_obs.std(0).clamp_min(0.01);
   auto norm = [&](const torch::Tensor& t) { return (t - mean) / std; };
   modules::GuidanceModelOptions go;
@@ -209,20 +268,22 @@ TEST_CASE("the learned split moves mmdp's AR(1) distractors out of x and keeps t
   go.obs_dim = o;
   go.n_actions = a;
   go.hidden = 64;
+  go.split_test = test;
   modules::GuidanceModel model(go);
   torch::optim::Adam predictors(model->predictor_parameters(), torch::optim::AdamOptions(1e-3));
   torch::optim::Adam split(model->split_parameters(), torch::optim::AdamOptions(1e-2));
   auto gen = at::make_generator<at::CPUGeneratorImpl>(2);
   const int64_t rows = all_obs.size(0);
-  const int kSteps = 6000;
-  for (int step = 0; step < kSteps; ++step) {
+  for (int step = 0; step < 6000; ++step) {
     auto idx = torch::randint(0, rows, {256}, gen, torch::kInt64);
-    modules::GuidanceBatch b{norm(all_obs.index_select(0, idx)),
-                             all_act.index_select(0, idx),
-                             norm(all_next.index_select(0, idx)),
-                             all_rew.index_select(0, idx) / all_rew.pow(2).mean().sqrt(),
-                             all_ret.index_select(0, idx) / all_ret.pow(2).mean().sqrt(),
-                             torch::ones({256})};
+    modules::GuidanceBatch b;
+    b.obs = norm(all_obs.index_select(0, idx));
+    b.joint_action = all_act.index_select(0, idx);
+    b.next_obs = norm(all_next.index_select(0, idx));
+    b.reward = all_rew.index_select(0, idx) / all_rew.pow(2).mean().sqrt();
+    b.value_target = all_ret.index_select(0, idx) / all_ret.pow(2).mean().sqrt();
+    b.mask = torch::ones({256});
+    b.held_out = all_odd.index_select(0, idx);
     auto losses = model->losses(b);
     split.zero_grad();
     losses.split.backward();
@@ -231,15 +292,33 @@ TEST_CASE("the learned split moves mmdp's AR(1) distractors out of x and keeps t
     split.step();
     predictors.step();
   }
-  auto w_x = model->agent_weights().select(2, 0).detach();  // [N, O]
+  SplitOutcome out;
+  out.w_x = model->agent_weights().select(2, 0).detach();
   std::vector<int64_t> noise(spec.noise_obs_features.begin(), spec.noise_obs_features.end()), task;
   for (int64_t f = 0; f < o; ++f)
     if (std::find(noise.begin(), noise.end(), f) == noise.end()) task.push_back(f);
-  const double noise_x = w_x.index_select(1, torch::tensor(noise)).max().item<double>();
-  const double task_x = w_x.index_select(1, torch::tensor(task)).mean().item<double>();
-  INFO("w_x " << w_x);
-  // With 400 episodes instead of 1600 the predictors overfit to the distractors and the
-  // split keeps them (w_x 0.4-0.75): the split needs data.
-  REQUIRE(noise_x < 0.1);
-  REQUIRE(task_x > 0.3);
+  out.noise_x_max = out.w_x.index_select(1, torch::tensor(noise)).max().item<double>();
+  out.task_x_mean = out.w_x.index_select(1, torch::tensor(task)).mean().item<double>();
+  return out;
+}
+}  // namespace
+
+TEST_CASE("the learned split moves mmdp's AR(1) distractors out of x and keeps the task",
+          "[algos][guidance][learning]") {
+  // 1600 episodes. With 800 the predictors overfit to the distractors and the divergence
+  // test keeps them (w_x 0.30-0.71 for the distractors): it needs data.
+  const SplitOutcome split = train_split_on_mmdp(40, modules::SplitTest::divergence);
+  INFO("w_x " << split.w_x);
+  REQUIRE(split.noise_x_max < 0.1);
+  REQUIRE(split.task_x_mean > 0.3);
+}
+
+TEST_CASE("the held-out split test separates mmdp's distractors from half the data",
+          "[algos][guidance][learning]") {
+  // 800 episodes, where the divergence test keeps the distractors (w_x up to 0.70): a
+  // predictor that has fitted them on its own episodes does worse with them on the others.
+  const SplitOutcome split = train_split_on_mmdp(20, modules::SplitTest::held_out);
+  INFO("w_x " << split.w_x);
+  REQUIRE(split.noise_x_max < 0.1);
+  REQUIRE(split.task_x_mean > 0.3);
 }

@@ -290,9 +290,14 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
   g.reward = (s.data.reward / replay_.reward_scale()).flatten();
   g.value_target = (s.returns / replay_.return_scale()).flatten();
   g.mask = s.data.filled.flatten();
+  // The held-out split test's rows: the episodes in odd replay slots (a fixed half of the
+  // replay, whole episodes, so a predictor cannot carry a distractor's run across).
+  auto odd_slot = torch::tensor(s.slots, torch::kInt64).remainder(2).to(torch::kFloat32);
+  g.held_out = odd_slot.unsqueeze(1).expand({odd_slot.size(0), steps}).flatten();
   const auto filled = g.mask.nonzero().squeeze(1);
   auto rows = at_most_batch_rows(filled, rank_rows(filled.size(0), group_)).local;
-  for (auto* t : {&g.obs, &g.next_obs, &g.joint_action, &g.reward, &g.value_target, &g.mask})
+  for (auto* t :
+       {&g.obs, &g.next_obs, &g.joint_action, &g.reward, &g.value_target, &g.mask, &g.held_out})
     *t = t->index_select(0, rows);
   return g;
 }

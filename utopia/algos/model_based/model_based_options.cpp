@@ -73,6 +73,9 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   o.guidance.lr = g.real("lr", o.guidance.lr, 1e-8, 1.0);
   o.guidance.split_lr = g.real("split_lr", o.guidance.split_lr, 1e-8, 10.0);
   o.guidance.split_warmup = g.integer("split_warmup", o.guidance.split_warmup, 0);
+  o.guidance.split_test = g.enum_choice(
+      "split_test", o.guidance.split_test,
+      {{"divergence", modules::SplitTest::divergence}, {"held_out", modules::SplitTest::held_out}});
 
   auto w = c.section("world_model");
   auto& m = o.world_model;

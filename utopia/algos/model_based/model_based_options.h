@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "modules/diffusion_schedule.h"
+#include "modules/guidance_model.h"
 #include "utopia/algos/ppo/ppo_options.h"
 
 namespace utopia {
@@ -81,6 +82,9 @@ struct GuidanceConfig {
   double lr = 1e-3;          // predictors
   double split_lr = 1e-2;    // split logits
   int64_t split_warmup = 0;  // world-model updates that train the predictors before the split
+  // divergence (the design's) or held_out: the predictors train on the replay slots of
+  // even index, the split is tested on the odd ones against the real targets.
+  modules::SplitTest split_test = modules::SplitTest::divergence;
 };
 
 struct WorldModelConfig {
