@@ -306,7 +306,7 @@ SplitOutcome train_split_on_mmdp(int rounds, modules::SplitTest test) {
 TEST_CASE("the learned split moves mmdp's AR(1) distractors out of x and keeps the task",
           "[algos][guidance][learning]") {
   // 1600 episodes. With 800 the predictors overfit to the distractors and the divergence
-  // test keeps them (w_x 0.30-0.71 for the distractors): it needs data.
+  // test keeps them (the largest distractor w_x 0.70): it needs data.
   const SplitOutcome split = train_split_on_mmdp(40, modules::SplitTest::divergence);
   INFO("w_x " << split.w_x);
   REQUIRE(split.noise_x_max < 0.1);
