@@ -101,6 +101,8 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
   out.reward = r_loss.item<double>();
   out.value = v_loss.item<double>();
   out.bottleneck = bottleneck.item<double>();
+  out.predictor_rows = predictor_rows.sum().item<double>();
+  out.split_rows = split_rows.sum().item<double>();
   return out;
 }
 

@@ -63,6 +63,9 @@ struct GuidanceLosses {
   torch::Tensor predictors;  // trains T, R, V
   torch::Tensor split;       // trains the split logits only
   double transition = 0, reward = 0, value = 0, bottleneck = 0;
+  // The rows each loss averaged over (the held-out test splits the batch in two), the
+  // weights of the two gradients when they are averaged over ranks.
+  double predictor_rows = 0, split_rows = 0;
 };
 
 class GuidanceModelImpl : public torch::nn::Module {

@@ -204,9 +204,13 @@ TEST_CASE("the held-out split test trains the predictors on one half, tests on t
   CHECK(l.bottleneck == Approx(bottleneck));
   CHECK(l.split.item<double>() - l.bottleneck ==
         Approx(tested.predictors.item<double>()).epsilon(1e-5));
+  CHECK(l.predictor_rows == 3.0);
+  CHECK(l.split_rows == 2.0);
   // The divergence test against itself: nothing changes when nothing is dropped.
   const auto d = divergence->losses(b);
   CHECK(d.split.item<double>() - d.bottleneck == Approx(0.0).margin(1e-6));
+  CHECK(d.predictor_rows == 5.0);
+  CHECK(d.split_rows == 5.0);
 
   b.held_out = torch::Tensor();
   REQUIRE_THROWS_WITH(held_out->losses(b), Catch::Contains("needs batch.held_out"));

@@ -268,6 +268,14 @@ TEST_CASE("UTOPIA on 2 ranks takes the steps one process takes on the same globa
   const ParameterDifference later = two_ranks_against_one(x, episodes, 3);
   CHECK(later.share_above_1e6 < 0.005);
   CHECK(later.largest < 1e-4);
+  // The held-out split test: each rank's fold is its own slots' parity, so with 4 episodes
+  // per rank every episode falls in the fold it has in one process. (Here each rank holds
+  // as many rows of each fold as the other, so this does not tell the shares' weights
+  // apart: weighting the split's by every row passes too, checked.)
+  x.config["algo"]["guidance"]["split_test"] = "held_out";
+  auto held_out = runner::parse_experiment(x.config, "utopia");
+  CHECK(two_ranks_against_one(held_out, episodes, 1).largest < 1e-5);
+  x.config["algo"]["guidance"].erase("split_test");
   // One start in all: one rank imagines nothing and steps PPO with weight 0 (what most
   // ranks do when W exceeds the starts); the steps stay those of one process.
   x.config["algo"]["behaviour"]["starts"] = 1;

@@ -222,7 +222,7 @@ TEST_CASE("behaviour.actor_input decoded: the actor acts on the decoder's output
       REQUIRE(batch.actions[static_cast<size_t>(2 * t + i)] == expected[i].item<int64_t>());
 }
 
-TEST_CASE("behaviour.greedy_noise none: greedy acting is a function of the observations",
+TEST_CASE("behaviour.greedy_noise and explore_noise none: acting is a function of the observations",
           "[algos][diagnostics]") {
   // With no noise the purifier starts from sqrt(abar_d*) x0 and takes the reverse
   // process's means; with the denoiser's output zero each mean is x_d / sqrt(alpha_d), and
@@ -232,7 +232,8 @@ TEST_CASE("behaviour.greedy_noise none: greedy acting is a function of the obser
   algos::ModelBasedOptions o = small_options(16);
   o.purifier = algos::PurifierKind::diffusion;
   o.diffusion.purify_from = 15;  // noised far (sqrt(1 - abar) / sqrt(abar) about 2.4)
-  o.behaviour.greedy_noise = algos::GreedyNoise::none;
+  o.behaviour.greedy_noise = algos::PurifyNoise::none;
+  o.behaviour.explore_noise = algos::PurifyNoise::none;
   // 16 envs, 128 greedy decisions: with sampled noise some of them flip (checked).
   const int envs = 16;
   CountdownRun run(o, envs);
@@ -269,6 +270,20 @@ TEST_CASE("behaviour.greedy_noise none: greedy acting is a function of the obser
   const auto greedy = torch::tensor(batch.actions, torch::kInt64);  // [E, T, N]
   REQUIRE(greedy.numel() == envs * CountdownEnv::kSteps * 2);
   REQUIRE(torch::equal(greedy.view({envs, CountdownEnv::kSteps, 2}),
+                       expected.unsqueeze(0).expand({envs, CountdownEnv::kSteps, 2})));
+
+  // Exploring samples its actions, but from the actor on x0 itself: with the logits scaled
+  // by 1e4 (the argmax unchanged) every sample is the argmax. With explore_noise sampled
+  // the purifier's noise flips some of them (checked).
+  {
+    torch::NoGradGuard no_grad;
+    run.learner.actor()->head()->weight.mul_(1e4);
+    run.learner.actor()->head()->bias.mul_(1e4);
+  }
+  data::EpisodeBatch explored;
+  run.runner.run(run.learner, int64_t{1} << 30, /*explore=*/true, &explored);
+  const auto sampled = torch::tensor(explored.actions, torch::kInt64);
+  REQUIRE(torch::equal(sampled.view({envs, CountdownEnv::kSteps, 2}),
                        expected.unsqueeze(0).expand({envs, CountdownEnv::kSteps, 2})));
 }
 

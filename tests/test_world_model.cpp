@@ -209,10 +209,10 @@ TEST_CASE("a saved run's readers may set only how the policy acts", "[runner][ut
     return dynamic_cast<const algos::ModelBased&>(*run.algorithm).options().behaviour.greedy_noise;
   };
   const runner::LoadedRun as_trained = runner::load_run(dir);
-  REQUIRE(greedy_noise(as_trained) == algos::GreedyNoise::sampled);
+  REQUIRE(greedy_noise(as_trained) == algos::PurifyNoise::sampled);
   const runner::LoadedRun noise_free =
       runner::load_run(dir, "latest", {"algo.behaviour.greedy_noise=none"});
-  REQUIRE(greedy_noise(noise_free) == algos::GreedyNoise::none);
+  REQUIRE(greedy_noise(noise_free) == algos::PurifyNoise::none);
   REQUIRE(noise_free.algorithm->parameter_snapshot() == as_trained.algorithm->parameter_snapshot());
   // A key of what the policy learned is refused before anything is built, naming it.
   REQUIRE_THROWS_WITH(runner::load_run(dir, "latest", {"algo.world_model.lr=0.5"}),

@@ -137,7 +137,9 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
                 act_context_.begin() + (i * (limit_ + 1) + act_step_) * deter);
   }
   at::Generator& gen = explore ? generator_ : greedy_generator_;
-  const bool noise_free = !explore && options_.behaviour.greedy_noise == GreedyNoise::none;
+  const PurifyNoise purify_noise =
+      explore ? options_.behaviour.explore_noise : options_.behaviour.greedy_noise;
+  const bool noise_free = purify_noise == PurifyNoise::none;
   const modules::BatchNoise noise = noise_free ? modules::BatchNoise::none() : gen;
   auto s_hat = purifier_->purify(x0, purifier_->context(prev_one_hot, h), noise);
   auto posterior = world_model_->rssm->posterior(h, world_model_->embed(s_hat));

@@ -120,8 +120,10 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   p.actor_input =
       b.enum_choice("actor_input", p.actor_input,
                     {{"purified", ActorInput::purified}, {"decoded", ActorInput::decoded}});
-  p.greedy_noise = b.enum_choice("greedy_noise", p.greedy_noise,
-                                 {{"sampled", GreedyNoise::sampled}, {"none", GreedyNoise::none}});
+  const std::vector<std::pair<std::string, PurifyNoise>> noises = {
+      {"sampled", PurifyNoise::sampled}, {"none", PurifyNoise::none}};
+  p.greedy_noise = b.enum_choice("greedy_noise", p.greedy_noise, noises);
+  p.explore_noise = b.enum_choice("explore_noise", p.explore_noise, noises);
   p.real_episodes = b.integer("real_episodes", p.real_episodes, 0, 1 << 20);
   p.real_epochs = b.integer("real_epochs", p.real_epochs, 1, 10000);
   p.real_mini_batch = b.integer("real_mini_batch", p.real_mini_batch, 1, 1 << 20);

@@ -42,11 +42,12 @@ enum class HorizonMode { dynamic, fixed };
 // posterior state, so acting and training see one input distribution; `purified` acts on
 // the purifier's output itself.
 enum class ActorInput { purified, decoded };
-// The noise of greedy (evaluation) acting. `sampled` draws the purifier's and the
-// posterior's noise from the greedy generator, as in training; `none` makes the greedy
-// policy a function of the observations alone: the purifier starts from the scaled
-// observation and follows the reverse process's means, the posterior takes its mode.
-enum class GreedyNoise { sampled, none };
+// The noise of acting in the real env, set apart for exploring (training episodes) and for
+// greedy (evaluation) acting. `sampled` draws the purifier's and the posterior's noise (from
+// the acting or the greedy generator); `none` makes the acting policy's input a function of
+// the observations alone: the purifier starts from the scaled observation and follows the
+// reverse process's means, the posterior takes its mode. Exploring still samples actions.
+enum class PurifyNoise { sampled, none };
 // The policy the update on real episodes clips its ratio around. `acting`: the one that
 // collected them (PPO's ratio against the behaviour policy). `proximal`: the actor as the
 // update starts (decoupled PPO, Hilton et al. 2021, with the acting policy's importance
@@ -141,7 +142,8 @@ struct BehaviourConfig {
   int64_t hidden = 128;
   double avail_threshold = 0.5;  // predicted availability above this is available
   ActorInput actor_input = ActorInput::purified;
-  GreedyNoise greedy_noise = GreedyNoise::sampled;
+  PurifyNoise greedy_noise = PurifyNoise::sampled;
+  PurifyNoise explore_noise = PurifyNoise::sampled;
   // After every `real_episodes` episodes the actor collected (prefill's excluded), one PPO
   // update of the actor and the critic on those episodes themselves, MAPPO's update beside
   // imagination's: the old log-probabilities are the acting policy's, the critic values the

@@ -236,14 +236,9 @@ MetricRow GuidedDiffusionPurifier::train_step(const torch::Tensor& x0, const tor
   predictor_optimizer_->zero_grad();  // the split loss must not train the predictors
   losses.predictors.backward();
   if (group_) {
-    // Each loss averages over its own rows: the held-out test splits the batch in two.
-    const bool held_out = options_.guidance.split_test == modules::SplitTest::held_out;
-    const double rows = guidance.mask.sum().item<double>();
-    const double split_rows =
-        held_out ? (guidance.mask * guidance.held_out).sum().item<double>() : rows;
     std::vector<distributed::GradientShare> shares;
-    if (train_split) shares.push_back({guidance_->split_parameters(), split_rows});
-    shares.push_back({guidance_->predictor_parameters(), rows - (held_out ? split_rows : 0.0)});
+    if (train_split) shares.push_back({guidance_->split_parameters(), losses.split_rows});
+    shares.push_back({guidance_->predictor_parameters(), losses.predictor_rows});
     distributed::average_gradients(group_, shares);
   }
   if (train_split) split_optimizer_->step();
