@@ -49,6 +49,9 @@ class Env {
   virtual void write_avail_actions(uint8_t* out) const = 0;  // n_agents x n_actions, 0/1
   // Steps taken in the current episode.
   virtual int episode_step() const = 0;
+  // The env under any wrappers (this env itself when it wraps nothing): what a viewer
+  // reads the world's state from while it steps the wrapped env.
+  virtual const Env& innermost() const { return *this; }
 
   // Split-phase reset and step, for envs that run in another process: begin_*() sends
   // the request and returns, finish_*() waits for the reply. VectorEnv begins every

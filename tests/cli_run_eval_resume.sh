@@ -18,6 +18,16 @@ grep -q '"eval_end_step_mean"' "$dir/summary.json" || fail "summary lacks eval_e
 "$utopia" eval "$dir" --episodes 3 > "$dir.eval.txt" 2>&1 || fail "eval exited $?"
 grep -q "episodes *3" "$dir.eval.txt" || fail "eval did not run 3 episodes: $(cat "$dir.eval.txt")"
 grep -q "end step" "$dir.eval.txt" || fail "eval printed no end step"
+# mmdp's metric is the episode's last step, so the mean length is the mean end step.
+end_step=$(awk '$1 == "end" && $2 == "step" {print $3}' "$dir.eval.txt")
+length=$(awk '$1 == "length" {print $2}' "$dir.eval.txt")
+[ -n "$length" ] && [ "$length" = "$end_step" ] || fail "eval length $length, end step $end_step"
+python3 - "$dir" <<'PY' || fail "metrics.jsonl lacks eval/length_mean equal to eval/end_step_mean"
+import json, sys
+rows = [json.loads(l) for l in open(sys.argv[1] + "/metrics.jsonl")]
+evals = [r for r in rows if r.get("eval/end_step_mean") is not None]
+assert evals and all(r["eval/length_mean"] == r["eval/end_step_mean"] for r in evals)
+PY
 
 "$utopia" resume "$dir" --env-steps 900 --quiet > "$dir.resume.txt" 2>&1 || fail "resume exited $?"
 grep -q '"env_steps": 9[0-9][0-9]' "$dir/summary.json" || fail "resume did not reach 900 steps"

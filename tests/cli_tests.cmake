@@ -98,6 +98,9 @@ utopia_cli_test(render_unknown_policy 2 "--policy \"nope\": expected heuristic, 
 utopia_cli_test(render_not_smacsim 2 "error: utopia render draws smacsim episodes only"
                 ${UTOPIA_BIN} render --policy ${CLI_WORK}/run_eval_resume --out ${CLI_WORK}/x.svg)
 set_tests_properties(cli.render_not_smacsim PROPERTIES DEPENDS cli.run_eval_resume)
+add_test(NAME cli.render_run
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_render_run.sh ${UTOPIA_BIN}
+                 ${EXPERIMENTS}/smacsim_3m_noisy_mappo.json ${CLI_WORK}/render_run)
 
 # The external-env bridge: QMIX on the Python mmdp learns the optimum; a child that
 # crashes mid-run stops the run with a clear error, its checkpoint intact, no child left.

@@ -57,3 +57,33 @@ TEST_CASE("a metrics key that is not a column is refused, not dropped", "[core][
                       Catch::Contains("\"losses/td_eror\"") && Catch::Contains("not one of"));
   REQUIRE(w.rows_written() == 0);
 }
+
+TEST_CASE("a run resumed by a build with other columns keeps every CSV cell under its name",
+          "[core][metrics]") {
+  fs::path dir = fs::temp_directory_path() / "utopia_test_metrics_columns";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  {
+    MetricsWriter w(dir.string(), {"env_steps", "old/metric", "eval/return_mean"});
+    w.write({{"env_steps", 10}, {"old/metric", 1.5}, {"eval/return_mean", 2}});
+    w.write({{"env_steps", 20}, {"old/metric", 2.5}});
+  }
+  {
+    // The new build adds eval/length_mean and no longer logs old/metric.
+    MetricsWriter resumed(dir.string(), {"env_steps", "eval/return_mean", "eval/length_mean"},
+                          /*keep_rows=*/2);
+    resumed.write({{"env_steps", 30}, {"eval/return_mean", 4}, {"eval/length_mean", 7}});
+  }
+  std::ifstream csv(dir / "metrics.csv");
+  std::vector<std::string> lines;
+  for (std::string line; std::getline(csv, line);) lines.push_back(line);
+  REQUIRE(lines ==
+          std::vector<std::string>{"env_steps,eval/return_mean,eval/length_mean,old/metric",
+                                   "10,2,,1.5", "20,,,2.5", "30,4,7,"});
+  auto rows = read_metrics_jsonl((dir / "metrics.jsonl").string());
+  REQUIRE(rows.size() == 3);
+  REQUIRE(rows[0].at("old/metric") == 1.5);
+  REQUIRE(rows[2].at("eval/length_mean") == 7);
+  REQUIRE(rows[2].count("old/metric") == 0);
+  fs::remove_all(dir);
+}

@@ -4,6 +4,7 @@
 #include <catch2/catch.hpp>
 
 #include "env_test_util.h"
+#include "envs/smacsim/smacsim.h"
 #include "envs/wrappers/wrapper.h"
 
 using namespace utopia;
@@ -121,4 +122,26 @@ TEST_CASE("feature groups: the task's features, then one group per wrapper's fea
   REQUIRE(groups[2].features == std::vector<int64_t>{13});
   // Without wrappers every feature is the task's.
   REQUIRE(envs::obs_feature_groups(test::make(R"({"name": "mmdp"})")->spec()).size() == 1);
+}
+
+TEST_CASE("innermost: the env under every wrapper, stepped by the wrapped one",
+          "[envs][wrappers]") {
+  auto env = test::make(R"({"name": "smacsim", "map": "3m", "wrappers": [
+                            {"name": "distractors", "k": 2},
+                            {"name": "controlled_distractors", "k": 1}]})");
+  const auto* world = dynamic_cast<const envs::smacsim::Smacsim*>(&env->innermost());
+  REQUIRE(world);
+  REQUIRE(dynamic_cast<const envs::Wrapper*>(env.get()));
+  REQUIRE(&world->innermost() == world);
+  // Stepping the outer env moves the inner world: its step counter follows.
+  env->reset(3);
+  REQUIRE(world->episode_step() == 0);
+  std::vector<uint8_t> avail(static_cast<size_t>(3 * env->spec().n_actions));
+  env->write_avail_actions(avail.data());
+  const int64_t stop = 1;  // smacsim's "stop", available to every living unit
+  REQUIRE(avail[static_cast<size_t>(stop)] == 1);
+  const int64_t actions[3] = {stop, stop, stop};
+  env->step(actions);
+  REQUIRE(world->episode_step() == 1);
+  REQUIRE(world->units().size() == 6);
 }

@@ -49,6 +49,7 @@ class Wrapper : public Env {
   void write_state(float* out) const override { inner_->write_state(out); }
   void write_avail_actions(uint8_t* out) const override { inner_->write_avail_actions(out); }
   int episode_step() const override { return inner_->episode_step(); }
+  const Env& innermost() const override { return inner_->innermost(); }
 
  protected:
   explicit Wrapper(std::unique_ptr<Env> inner) : inner_(std::move(inner)), spec_(inner_->spec()) {}

@@ -215,6 +215,7 @@ int cmd_eval(const std::string& run_dir, std::optional<int> episodes, const std:
               r.win_rate ? fmt::format("{:.3f}", *r.win_rate).c_str() : "n/a");
   std::printf("  %-16s %s\n", "end step",
               r.end_step_mean ? fmt::format("{:.2f}", *r.end_step_mean).c_str() : "n/a");
+  std::printf("  %-16s %.2f\n", "length", r.length_mean);
   return 0;
 }
 
@@ -341,8 +342,8 @@ int cmd_envbench(const std::string& env_name, const std::string& map,
   return 0;
 }
 
-int cmd_render(const std::string& map, const std::string& policy, const std::string& out_path,
-               uint64_t seed, int still_frame) {
+int cmd_render(const std::string& map, const std::string& policy, const std::string& which,
+               const std::string& out_path, uint64_t seed, int still_frame) {
   runner::RenderOptions options;
   options.map = map;
   options.seed = seed;
@@ -350,13 +351,18 @@ int cmd_render(const std::string& map, const std::string& policy, const std::str
   std::unique_ptr<algos::Algorithm> algorithm;
   envs::EnvMaker maker;
   if (policy == "heuristic" || policy == "heuristic_obs" || policy == "random") {
+    if (which != "latest")
+      throw UserError(
+          fmt::format("--checkpoint \"{}\": a checkpoint belongs to a run "
+                      "directory, not to --policy {}.",
+                      which, policy));
     // Exactly what the shipped file of that name plays, on the given map.
     const fs::path file =
         fs::path(UTOPIA_SOURCE_DIR) / "experiments" / ("smacsim_" + policy + ".json");
     runner::Experiment x = runner::load_experiment(file.string(), {"env.map=" + map}, seed);
     maker = x.make_env;
     algorithm = x.make_algorithm(maker()->spec(), seed);
-  } else {  // a run directory: its env (map included) and its latest checkpoint
+  } else {  // a run directory: its env (map included) and the chosen checkpoint
     if (!fs::is_directory(policy))
       throw UserError(
           fmt::format("--policy \"{}\": expected heuristic, heuristic_obs, random or a "
@@ -364,7 +370,7 @@ int cmd_render(const std::string& map, const std::string& policy, const std::str
                       policy));
     if (runner::experiment_of_run(policy).env_name != "smacsim")
       throw UserError("utopia render draws smacsim episodes only.");
-    runner::LoadedRun run = runner::load_run(policy, "latest");
+    runner::LoadedRun run = runner::load_run(policy, which);
     maker = run.experiment.make_env;
     algorithm = std::move(run.algorithm);
   }
@@ -539,7 +545,8 @@ int main(int argc, char** argv) {
   inspect->add_option("--seed", inspect_options.seed, "sampling seed")->capture_default_str();
   inspect->add_flag("--json", inspect_json, "print the report as JSON");
 
-  std::string render_map = "3m", render_policy = "heuristic", render_out;
+  std::string render_map = "3m", render_policy = "heuristic", render_checkpoint = "latest",
+              render_out;
   uint64_t render_seed = 0;
   int render_frame = -1;
   CLI::App* render = app.add_subcommand("render", "one smacsim episode as an animated SVG");
@@ -548,6 +555,10 @@ int main(int argc, char** argv) {
   render
       ->add_option("--policy", render_policy,
                    "heuristic (SMAC's heuristic_ai), heuristic_obs, random, or a run directory")
+      ->capture_default_str();
+  render
+      ->add_option("--checkpoint", render_checkpoint,
+                   "a run directory's checkpoint: latest, or a checkpoint file")
       ->capture_default_str();
   render->add_option("--out", render_out, "output file (.svg)")->required();
   render->add_option("--seed", render_seed, "episode seed")->capture_default_str();
@@ -617,7 +628,8 @@ int main(int argc, char** argv) {
     if (plot->parsed()) return cmd_plot(plot_runs, plot_out, plot_metric);
     if (inspect->parsed()) return cmd_inspect_filter(run_dir, inspect_options, inspect_json);
     if (render->parsed())
-      return cmd_render(render_map, render_policy, render_out, render_seed, render_frame);
+      return cmd_render(render_map, render_policy, render_checkpoint, render_out, render_seed,
+                        render_frame);
     if (envbench->parsed())
       return cmd_envbench(bench_env, bench_map, bench_sets, bench_envs, bench_steps, bench_no_obs,
                           bench_json);

@@ -43,9 +43,11 @@ std::string values(const std::vector<Frame>& frames, F&& value) {
 
 RenderResult render_episode(algos::Algorithm& algorithm, const envs::EnvMaker& make_env,
                             const RenderOptions& options, const std::string& path) {
-  auto env_ptr = make_env();
-  auto* env = dynamic_cast<envs::smacsim::Smacsim*>(env_ptr.get());
-  if (!env) throw UserError("utopia render draws smacsim episodes only.");
+  // The policy acts on the wrapped env (distractors included); the picture is drawn
+  // from the smacsim world under the wrappers.
+  auto env = make_env();
+  const auto* world = dynamic_cast<const envs::smacsim::Smacsim*>(&env->innermost());
+  if (!world) throw UserError("utopia render draws smacsim episodes only.");
   const envs::EnvSpec& spec = env->spec();
   env->reset(options.seed);
   std::vector<float> obs(static_cast<size_t>(spec.n_agents * spec.obs_dim));
@@ -54,12 +56,12 @@ RenderResult render_episode(algos::Algorithm& algorithm, const envs::EnvMaker& m
   std::vector<Frame> frames;
   auto snapshot = [&] {
     Frame f;
-    for (const auto& u : env->units()) {
+    for (const auto& u : world->units()) {
       int target = -1;
       if (u.alive && u.target >= 0 &&
           (u.order == envs::smacsim::Unit::kAttack || u.order == envs::smacsim::Unit::kHeal ||
            u.order == envs::smacsim::Unit::kAttackMove)) {
-        const auto& t = env->units()[static_cast<size_t>(u.target)];
+        const auto& t = world->units()[static_cast<size_t>(u.target)];
         float dx = t.x - u.x, dy = t.y - u.y;
         float gap = std::sqrt(dx * dx + dy * dy) - u.stats->radius - t.stats->radius;
         if (t.alive && gap <= u.stats->range + 0.05f) target = u.target;
@@ -100,13 +102,13 @@ RenderResult render_episode(algos::Algorithm& algorithm, const envs::EnvMaker& m
              R"(<svg xmlns="http://www.w3.org/2000/svg" width="{0}" height="{1}" viewBox="0 0 {0} {1}">)",
              kSize, kSize + 40)
       << "\n<rect width=\"100%\" height=\"100%\" fill=\"#222\"/>\n";
-  const auto& map = env->map();
+  const auto& map = world->map();
   for (const auto& cell : map.pathable)
     svg << fmt::format(R"(<rect x="{}" y="{}" width="{}" height="{}" fill="#cfc8b0"/>)",
                        px(static_cast<float>(cell.x_lo)), py(static_cast<float>(cell.y_hi)),
                        (cell.x_hi - cell.x_lo) * kScale, (cell.y_hi - cell.y_lo) * kScale)
         << "\n";
-  const auto& units = env->units();
+  const auto& units = world->units();
   for (size_t k = 0; k < units.size(); ++k) {  // attack lines under the units
     auto line_end = [&](const Frame& f, bool x) {
       const auto& s = f.units[k];

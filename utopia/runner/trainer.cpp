@@ -37,8 +37,8 @@ std::vector<std::string> metric_columns(const std::vector<std::string>& algorith
                                       "charts/episodic_length"};
   if (reports_win) columns.push_back("charts/win_rate");
   columns.insert(columns.end(), algorithm_metrics.begin(), algorithm_metrics.end());
-  for (const char* c :
-       {"eval/return_mean", "eval/return_std", "eval/win_rate", "eval/end_step_mean"})
+  for (const char* c : {"eval/return_mean", "eval/return_std", "eval/win_rate",
+                        "eval/end_step_mean", "eval/length_mean"})
     columns.emplace_back(c);
   return columns;
 }
@@ -240,6 +240,8 @@ void Trainer::evaluate(MetricRow& row) {
   row["eval/return_std"] = ev.return_std;
   if (ev.win_rate) row["eval/win_rate"] = *ev.win_rate;
   if (ev.end_step_mean) row["eval/end_step_mean"] = *ev.end_step_mean;
+  // With the win rate it tells a lost fight (short episodes) from a stalled one (the limit).
+  row["eval/length_mean"] = ev.length_mean;
   st_.eval.advance(x_.eval.interval, st_.env_steps);
   log_only(fmt::format("eval at {} env steps: {}", st_.env_steps, record.describe()));
 }
