@@ -18,7 +18,8 @@ grep -q '"eval_end_step_mean"' "$dir/summary.json" || fail "summary lacks eval_e
 "$utopia" eval "$dir" --episodes 3 > "$dir.eval.txt" 2>&1 || fail "eval exited $?"
 grep -q "episodes *3" "$dir.eval.txt" || fail "eval did not run 3 episodes: $(cat "$dir.eval.txt")"
 grep -q "end step" "$dir.eval.txt" || fail "eval printed no end step"
-# mmdp's metric is the episode's last step, so the mean length is the mean end step.
+# eval prints and logs the mean length. On mmdp the end step is defined as the mean
+# length (evaluate.cpp), so this checks that both are there and agree, not the length's value.
 end_step=$(awk '$1 == "end" && $2 == "step" {print $3}' "$dir.eval.txt")
 length=$(awk '$1 == "length" {print $2}' "$dir.eval.txt")
 [ -n "$length" ] && [ "$length" = "$end_step" ] || fail "eval length $length, end step $end_step"
