@@ -107,6 +107,7 @@ add_library(utopia_lib STATIC
   utopia/data/episode_buffer.cpp
   utopia/algos/registry.cpp
   utopia/algos/serialize.cpp
+  utopia/algos/weight_average.cpp
   utopia/algos/data_parallel.cpp
   utopia/algos/scripted/scripted.cpp
   utopia/algos/value_based/qmix_options.cpp

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# utopia run, eval, resume --env-steps, and refusal of a corrupted checkpoint.
+# utopia run, eval, resume --env-steps (and --checkpoint-interval), and refusal of a corrupted checkpoint.
 set -euo pipefail
 utopia=$1 experiment=$2 dir=$3
 rm -rf "$dir"
@@ -30,8 +30,20 @@ evals = [r for r in rows if r.get("eval/end_step_mean") is not None]
 assert evals and all(r["eval/length_mean"] == r["eval/end_step_mean"] for r in evals)
 PY
 
-"$utopia" resume "$dir" --env-steps 900 --quiet > "$dir.resume.txt" 2>&1 || fail "resume exited $?"
+# resume under a new budget and a new checkpoint schedule (saved every 300 steps, then
+# every 100): a checkpoint in each hundred from 600 to 900, and config.json says so.
+"$utopia" resume "$dir" --env-steps 900 --checkpoint-interval 100 --checkpoint-keep 10 --quiet \
+  > "$dir.resume.txt" 2>&1 || fail "resume exited $?: $(cat "$dir.resume.txt")"
 grep -q '"env_steps": 9[0-9][0-9]' "$dir/summary.json" || fail "resume did not reach 900 steps"
+python3 - "$dir" <<'PY' || fail "resume --checkpoint-interval 100 did not checkpoint every 100 steps"
+import json, os, sys
+d = sys.argv[1]
+steps = sorted(int(f[5:-5]) for f in os.listdir(d + "/checkpoints") if f.endswith(".utck"))
+hundreds = [s // 100 for s in steps if s > 650]
+assert hundreds == [7, 8, 9], steps
+config = json.load(open(d + "/config.json"))
+assert config["checkpoint"] == {"interval": 100, "keep": 10}, config["checkpoint"]
+PY
 
 # resume --episodes N with a changed N (an episode budget is not part of what a checkpoint
 # must match): the run continues to N episodes and config.json holds the new budget.

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <memory>
+#include <sstream>
 
 #include <torch/torch.h>
 #include <catch2/catch.hpp>
@@ -285,6 +286,62 @@ TEST_CASE("behaviour.greedy_noise and explore_noise none: acting is a function o
   const auto sampled = torch::tensor(explored.actions, torch::kInt64);
   REQUIRE(torch::equal(sampled.view({envs, CountdownEnv::kSteps, 2}),
                        expected.unsqueeze(0).expand({envs, CountdownEnv::kSteps, 2})));
+}
+
+TEST_CASE("behaviour.greedy_weights average: greedy acting uses the checkpointed average",
+          "[algos][diagnostics]") {
+  // A half-life of 1e-6 env steps: each completed batch moves the average all the way to
+  // the weights, so after training it equals them. Negating the live actor's output layer
+  // afterwards flips the live weights' first greedy action of every episode (2 actions,
+  // both available; later ones see other last actions) and none of the average's.
+  torch::manual_seed(3);
+  algos::ModelBasedOptions o = small_options(16);
+  o.behaviour.greedy_noise = algos::PurifyNoise::none;
+  o.behaviour.greedy_weights = algos::GreedyWeights::average;
+  o.behaviour.greedy_average_half_life = 1e-6;
+  o.model_updates_per_step = 0.25;
+  o.behaviour_updates_per_step = 0.25;
+  CountdownRun run(o, 4);
+  for (int i = 0; i < 3; ++i) REQUIRE_FALSE(run.train_one_batch().empty());
+  const auto greedy = [](runner::EpisodeRunner& runner, algos::ModelBased& learner) {
+    data::EpisodeBatch batch;
+    runner.run(learner, int64_t{1} << 30, /*explore=*/false, &batch);
+    return batch.actions;
+  };
+  const std::vector<int64_t> before = greedy(run.runner, run.learner);
+  REQUIRE(before.size() == size_t{4 * CountdownEnv::kSteps * 2});
+  {
+    torch::NoGradGuard no_grad;
+    run.learner.actor()->head()->weight.neg_();
+    run.learner.actor()->head()->bias.neg_();
+  }
+  REQUIRE(greedy(run.runner, run.learner) == before);
+
+  std::stringstream saved;
+  {
+    torch::serialize::OutputArchive archive;
+    run.learner.save(archive);
+    archive.save_to(saved);
+  }
+  const auto reloaded = [&](algos::GreedyWeights weights) {
+    algos::ModelBasedOptions options = o;
+    options.behaviour.greedy_weights = weights;
+    auto learner = std::make_unique<algos::ModelBased>(run.runner.spec(), options, 9);
+    torch::serialize::InputArchive archive;
+    saved.seekg(0);
+    archive.load_from(saved);
+    learner->load(archive);
+    return learner;
+  };
+  auto averaged = reloaded(algos::GreedyWeights::average);
+  REQUIRE(greedy(run.runner, *averaged) == before);  // the checkpoint holds the average
+  auto live = reloaded(algos::GreedyWeights::current);
+  const std::vector<int64_t> flipped = greedy(run.runner, *live);  // [E, T, N]
+  for (size_t e = 0; e < 4; ++e)
+    for (size_t i = 0; i < 2; ++i) {
+      const size_t first = e * CountdownEnv::kSteps * 2 + i;
+      REQUIRE(flipped[first] == 1 - before[first]);
+    }
 }
 
 TEST_CASE("sequence chunks: offsets cover every step, cuts keep each row's window",

@@ -123,6 +123,24 @@ TEST_CASE("QMIX: a run stopped at N and resumed to 2N equals the uninterrupted r
     auto expected = after_restart(full);
     REQUIRE(expected.size() >= 2);
     REQUIRE(after_restart(crashed) == expected);
+
+    // Resumed under another checkpoint schedule (every 100 steps, 40 kept; the run saved
+    // every 700): the same numbers, and from the stop on a checkpoint in each hundred.
+    auto every_100 = test::small_qmix_config(1600, num_envs);
+    every_100["checkpoint"] = {{"interval", 100}, {"keep", 40}};
+    const auto x100 = runner::parse_experiment(every_100, "resume");
+    std::string rescheduled = test::fresh_dir("resume_rescheduled");
+    REQUIRE_FALSE(runner::train(x, rescheduled, stop_at_half).finished);
+    const int64_t stopped =
+        list_checkpoints((fs::path(rescheduled) / "checkpoints").string()).back().env_steps;
+    REQUIRE(runner::train(x100, rescheduled, resume).finished);
+    REQUIRE(same_rows(rows_a, timeless_rows(rescheduled)));
+    REQUIRE(final_parameters(x100, rescheduled) == pa);
+    std::vector<int64_t> hundreds;
+    for (const auto& c : list_checkpoints((fs::path(rescheduled) / "checkpoints").string()))
+      if (c.env_steps > stopped) hundreds.push_back(c.env_steps / 100);
+    REQUIRE(hundreds.size() >= 6);  // of the 8 hundreds from 800 to 1600
+    for (size_t i = 1; i < hundreds.size(); ++i) REQUIRE(hundreds[i] > hundreds[i - 1]);
   }
 }
 

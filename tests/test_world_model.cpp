@@ -221,18 +221,57 @@ TEST_CASE("a saved run's readers may set only how the policy acts", "[runner][ut
   REQUIRE_THROWS_AS(runner::load_run(dir, "latest", {"algo.world_model.lr=0.5"}), UserError);
 }
 
+TEST_CASE("behaviour.greedy_weights: the average changes greedy acting only", "[runner][utopia]") {
+  // Two runs that differ only in the weights greedy evaluation uses: every training number
+  // and parameter is the same; the evaluations may differ.
+  std::vector<std::vector<MetricRow>> rows;
+  std::vector<std::vector<float>> parameters;
+  for (const char* weights : {"current", "average"}) {
+    auto config = test::small_qmix_config(400, 1);
+    config["algo"] = tiny_utopia_algo(60, 0.05, 0.05);
+    config["algo"]["behaviour"]["greedy_weights"] = weights;
+    config["algo"]["behaviour"]["greedy_average_half_life"] = 30;
+    const std::string dir = test::fresh_dir(std::string("greedy_weights_") + weights);
+    runner::TrainerOptions quiet;
+    quiet.quiet = true;
+    REQUIRE(runner::train(runner::parse_experiment(config, "greedy_weights"), dir, quiet).finished);
+    rows.push_back(read_metrics_jsonl(dir + "/metrics.jsonl"));
+    parameters.push_back(runner::load_run(dir).algorithm->parameter_snapshot());
+    // eval may switch the saved run's greedy weights either way.
+    const auto switched =
+        runner::load_run(dir, "latest",
+                         {std::string("algo.behaviour.greedy_weights=") +
+                          (std::string(weights) == "current" ? "average" : "current")});
+    REQUIRE(switched.algorithm->parameter_snapshot() == parameters.back());
+  }
+  REQUIRE(parameters[0] == parameters[1]);
+  REQUIRE(rows[0].size() == rows[1].size());
+  REQUIRE(rows[0].size() >= 4);
+  for (size_t i = 0; i < rows[0].size(); ++i)
+    for (const auto& [key, value] : rows[0][i])
+      if (key.rfind("eval/", 0) != 0 && key.rfind("time/", 0) != 0 && key != "wall_seconds" &&
+          key != "charts/SPS") {
+        INFO("row " << i << " key " << key);
+        REQUIRE(rows[1][i].count(key) == 1);
+        const double other = rows[1][i].at(key);
+        REQUIRE((other == value || (std::isnan(other) && std::isnan(value))));
+      }
+}
+
 TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted run",
           "[runner][resume][utopia]") {
   for (const char* purifier :
        {"guided_diffusion", "guided_diffusion+h", "guided_diffusion+h+chunks",
-        "guided_diffusion+real", "shared_encoder", "vae_shared", "identity", "diffusion"}) {
+        "guided_diffusion+real", "guided_diffusion+average", "shared_encoder", "vae_shared",
+        "identity", "diffusion"}) {
     INFO("purifier " << purifier);
+    const bool average = std::string(purifier) == "guided_diffusion+average";
     const bool with_h = std::string(purifier).rfind("guided_diffusion+h", 0) == 0;
     const bool chunks = std::string(purifier) == "guided_diffusion+h+chunks";
     const bool real = std::string(purifier) == "guided_diffusion+real";
     auto config = test::small_qmix_config(400, 2);
     config["algo"] = {{"name", "utopia"},
-                      {"purifier", with_h || real ? "guided_diffusion" : purifier},
+                      {"purifier", with_h || real || average ? "guided_diffusion" : purifier},
                       {"prefill_steps", 60},
                       {"model_updates_per_step", 0.05},
                       {"behaviour_updates_per_step", 0.05},
@@ -254,6 +293,10 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
     if (real) {  // the update on real episodes every 3 (some pending at the stop)
       config["algo"]["behaviour"]["real_episodes"] = 3;
       config["algo"]["behaviour"]["real_epochs"] = 2;
+    }
+    if (average) {  // greedy evaluation with the moving average, which the checkpoint holds
+      config["algo"]["behaviour"]["greedy_weights"] = "average";
+      config["algo"]["behaviour"]["greedy_average_half_life"] = 50;
     }
     auto x = runner::parse_experiment(config, "utopia_resume");
     auto c = test::compare_resume(x, "utopia_resume", 200);

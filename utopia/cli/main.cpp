@@ -178,16 +178,27 @@ int cmd_run(const std::string& file, const std::vector<std::string>& sets,
                          !options.group || options.group->rank() == 0);
 }
 
-int cmd_resume(const std::string& run_dir, std::optional<int64_t> env_steps,
-               std::optional<int64_t> episodes, bool quiet, const DistributedFlags& flags) {
+// What `utopia resume` may change before it continues: the budgets and when the run saves
+// itself (none of them changes a number of the run).
+struct ResumeChanges {
+  std::optional<int64_t> env_steps, episodes, checkpoint_interval;
+  std::optional<int> checkpoint_keep;
+  bool any() const { return env_steps || episodes || checkpoint_interval || checkpoint_keep; }
+};
+
+int cmd_resume(const std::string& run_dir, const ResumeChanges& changes, bool quiet,
+               const DistributedFlags& flags) {
   runner::Experiment x = runner::experiment_of_run(run_dir);
   runner::TrainerOptions options;
   options.group = join_group(flags);
   options.check_every = flags.check_every;
-  if (env_steps || episodes) {  // new budgets, written once the checkpoint has loaded
+  if (changes.any()) {  // written once the checkpoint has loaded
     json config = x.config;
-    if (env_steps) config["train"]["env_steps"] = *env_steps;
-    if (episodes) config["train"]["episodes"] = *episodes;
+    if (changes.env_steps) config["train"]["env_steps"] = *changes.env_steps;
+    if (changes.episodes) config["train"]["episodes"] = *changes.episodes;
+    if (changes.checkpoint_interval)
+      config["checkpoint"]["interval"] = *changes.checkpoint_interval;
+    if (changes.checkpoint_keep) config["checkpoint"]["keep"] = *changes.checkpoint_keep;
     x = runner::parse_experiment(config, x.name);
     options.rewrite_config = true;
   }
@@ -456,8 +467,7 @@ int main(int argc, char** argv) {
   std::vector<std::string> sets;
   std::optional<uint64_t> seed;
   std::optional<std::string> out;
-  std::optional<int64_t> env_steps;
-  std::optional<int64_t> resume_episodes;
+  ResumeChanges resume_changes;
   std::optional<int> episodes;
   bool quiet = false;
 
@@ -485,9 +495,18 @@ int main(int argc, char** argv) {
 
   CLI::App* resume = app.add_subcommand("resume", "continue a run from its latest checkpoint");
   resume->add_option("run_dir", run_dir, "run directory")->required();
-  resume->add_option("--env-steps", env_steps, "raise the budget (train.env_steps) first");
-  resume->add_option("--episodes", resume_episodes,
+  resume->add_option("--env-steps", resume_changes.env_steps,
+                     "raise the budget (train.env_steps) first");
+  resume->add_option("--episodes", resume_changes.episodes,
                      "set the episode budget (train.episodes, 0: none) first");
+  resume
+      ->add_option("--checkpoint-interval", resume_changes.checkpoint_interval,
+                   "env steps between checkpoints from here on (checkpoint.interval)")
+      ->check(CLI::Range(int64_t{1}, int64_t{1} << 40));
+  resume
+      ->add_option("--checkpoint-keep", resume_changes.checkpoint_keep,
+                   "newest checkpoints kept from here on (checkpoint.keep)")
+      ->check(CLI::Range(1, 1000));
   resume->add_flag("--quiet", quiet, "no progress line or log on stderr");
   add_distributed(resume);
 
@@ -614,7 +633,7 @@ int main(int argc, char** argv) {
     if ((run->parsed() || resume->parsed()) && launch_here(dist))
       return launch_local_ranks(dist, argc, argv);
     if (run->parsed()) return cmd_run(file, sets, seed, out, quiet, dist);
-    if (resume->parsed()) return cmd_resume(run_dir, env_steps, resume_episodes, quiet, dist);
+    if (resume->parsed()) return cmd_resume(run_dir, resume_changes, quiet, dist);
     if (eval->parsed()) return cmd_eval(run_dir, episodes, which, eval_sets);
     if (digest->parsed()) return cmd_digest(run_dir, which);
     if (list->parsed()) return cmd_list();

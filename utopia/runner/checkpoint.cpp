@@ -78,6 +78,7 @@ json experiment_identity(json config) {
   config.erase("name");
   config.erase("description");
   config.erase("log");
+  config.erase("checkpoint");  // when the run saves itself changes none of its numbers
   return config;
 }
 

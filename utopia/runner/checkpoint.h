@@ -23,7 +23,7 @@ void save_checkpoint(const std::string& path, const nlohmann::json& config,
 
 // What must match between a checkpoint and the run loading it, and between a suite's cell
 // and its run directory: the resolved config without the budgets (train.env_steps,
-// train.episodes), name, description and log settings.
+// train.episodes), name, description, log and checkpoint settings.
 nlohmann::json experiment_identity(nlohmann::json config);
 // `ours` without the object keys, at any depth, that `older` lacks: keys added to the
 // framework after `older` was written, which default to the behaviour it had, so a

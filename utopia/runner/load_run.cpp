@@ -33,7 +33,8 @@ Experiment experiment_of_run(const std::string& run_dir) {
 }
 
 const std::vector<std::string>& acting_only_keys() {
-  static const std::vector<std::string> keys = {"algo.behaviour.greedy_noise"};
+  static const std::vector<std::string> keys = {"algo.behaviour.greedy_noise",
+                                                "algo.behaviour.greedy_weights"};
   return keys;
 }
 

@@ -98,6 +98,10 @@ Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions option
             resumed_from_, st_.world_size, run_dir_, st_.world_size, world));
       runner_->vector_env().set_episode_counters(st_.episode_counters);
       saved_at_ = st_.env_steps;
+      // The next checkpoint by this config's interval (a resume may change it; with the
+      // interval unchanged this is the step the checkpoint holds).
+      st_.checkpoint.next = x.checkpoint.interval;
+      st_.checkpoint.advance(x.checkpoint.interval, st_.env_steps);
     }
     if (options_.rewrite_config && leader())
       write_json_file((fs::path(run_dir_) / "config.json").string(), x.config);

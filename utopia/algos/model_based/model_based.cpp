@@ -5,6 +5,7 @@
 #include <cmath>
 #include <map>
 #include <numeric>
+#include <optional>
 #include <stdexcept>
 
 #include <ATen/CPUGeneratorImpl.h>
@@ -96,6 +97,11 @@ ModelBased::ModelBased(const envs::EnvSpec& spec, ModelBasedOptions options, uin
       critic_->parameters(), torch::optim::AdamOptions(b.critic_lr).eps(1e-5));
   real_episodes_ =
       RealEpisodes({n_agents_, obs_dim_, n_actions_, world_model_->rssm->feature_dim(), limit_});
+  std::vector<torch::nn::Module*> acting;
+  for (const auto& [name, module] : purifier_->modules()) acting.push_back(module);
+  acting.push_back(world_model_.get());
+  acting.push_back(actor_.get());
+  greedy_average_ = WeightAverage(acting);
 }
 
 int64_t ModelBased::horizon() const {
@@ -122,6 +128,9 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
                      bool explore, std::vector<int64_t>& actions) {
   const auto started = Clock::now();
   torch::NoGradGuard no_grad;
+  std::optional<WeightAverage::Scope> averaged;
+  if (!explore && options_.behaviour.greedy_weights == GreedyWeights::average)
+    averaged.emplace(greedy_average_);
   const int64_t e = num_envs, n = n_agents_, deter = options_.world_model.deter;
   std::vector<float> prev(static_cast<size_t>(e * n * n_actions_), 0.0f);
   for (size_t r = 0; r < last_actions_.size(); ++r)
@@ -573,6 +582,19 @@ MetricRow ModelBased::real_update() {
 }
 
 std::vector<MetricRow> ModelBased::train(int64_t env_steps, int64_t /*episodes*/) {
+  std::vector<MetricRow> rows = train_batch(env_steps);
+  // Once per completed batch (an interrupted one moves it when resumed and completed).
+  if (!rows.empty() && !updates_pending()) update_greedy_average();
+  return rows;
+}
+
+void ModelBased::update_greedy_average() {
+  const auto steps = static_cast<double>(last_env_steps_ - greedy_average_env_steps_);
+  greedy_average_.update(std::pow(0.5, steps / options_.behaviour.greedy_average_half_life));
+  greedy_average_env_steps_ = last_env_steps_;
+}
+
+std::vector<MetricRow> ModelBased::train_batch(int64_t env_steps) {
   std::vector<MetricRow> rows;
   if (updates_pending()) {  // an interrupted call's (after a resume: the same batch's)
     run_plan(rows);
@@ -714,6 +736,9 @@ void ModelBased::save(torch::serialize::OutputArchive& archive) const {
   for (const auto& [name, value] : plan())
     archive.write(name, torch::tensor(*value, torch::kInt64));
   if (options_.behaviour.real_episodes > 0) real_episodes_.save(archive);
+  greedy_average_.save(archive, "greedy_average");
+  archive.write("greedy_average_env_steps",
+                torch::tensor(greedy_average_env_steps_, torch::kInt64));
 }
 
 void ModelBased::load(torch::serialize::InputArchive& archive) {
@@ -746,6 +771,12 @@ void ModelBased::load(torch::serialize::InputArchive& archive) {
     *field = archive.try_read(name, value) ? value.item<int64_t>() : 0;
   }
   if (options_.behaviour.real_episodes > 0) real_episodes_.load(archive);
+  // Checkpoints of earlier builds have no average: it restarts from the loaded weights.
+  torch::Tensor average_steps;
+  greedy_average_env_steps_ = greedy_average_.load(archive, "greedy_average") &&
+                                      archive.try_read("greedy_average_env_steps", average_steps)
+                                  ? average_steps.item<int64_t>()
+                                  : last_env_steps_;
   new_slots_.clear();
 }
 

@@ -37,6 +37,7 @@
 #include "utopia/algos/model_based/purifier.h"
 #include "utopia/algos/model_based/real_episodes.h"
 #include "utopia/algos/model_based/world_model.h"
+#include "utopia/algos/weight_average.h"
 
 namespace utopia::algos {
 
@@ -120,6 +121,10 @@ class ModelBased final : public Algorithm {
   // Makes the rounds of the current plan not made yet (each a world-model update and its
   // share of the behaviour phases), asking interrupt_ before each.
   void run_plan(std::vector<MetricRow>& rows);
+  // train() without the greedy average's update.
+  std::vector<MetricRow> train_batch(int64_t env_steps);
+  // Moves the greedy average towards the weights, by the env steps since its last move.
+  void update_greedy_average();
   // The counters and running sums a checkpoint holds, by checkpoint key (non-const
   // pointers: save() only reads through them).
   std::vector<std::pair<std::string, int64_t*>> counters() const;
@@ -165,6 +170,10 @@ class ModelBased final : public Algorithm {
   std::vector<int64_t> last_actions_;
   std::vector<float> act_context_;                  // [num_envs, T+1, deter] h_t as acted on
   RealEpisodes real_episodes_{RealEpisodeShape{}};  // behaviour.real_episodes > 0 only
+  // The moving average of the acting modules' weights (behaviour.greedy_weights), moved
+  // after every completed batch of updates; it never feeds back into training.
+  WeightAverage greedy_average_;
+  int64_t greedy_average_env_steps_ = 0;  // env steps at its last move
   int64_t act_step_ = 0;
   int act_envs_ = 0;
   std::vector<double> probs_;

@@ -54,6 +54,9 @@ enum class PurifyNoise { sampled, none };
 // weight left out): imagination's phases move the actor between acting and this update,
 // and around the acting policy that drift alone fills the clip range.
 enum class RealRatio { acting, proximal };
+// The weights greedy (evaluation) acting uses: the live ones, or their exponential moving
+// average over env steps (WeightAverage; purifier, world model and actor).
+enum class GreedyWeights { current, average };
 enum class BehaviourAlgo {
   ppo,
   actor_critic,  // Dreamer-style REINFORCE on lambda-returns
@@ -154,6 +157,11 @@ struct BehaviourConfig {
   int64_t real_epochs = 15;
   int64_t real_mini_batch = 1;
   RealRatio real_ratio = RealRatio::acting;
+  GreedyWeights greedy_weights = GreedyWeights::current;
+  // The average's half-life in env steps. It is kept (and checkpointed) whichever weights
+  // greedy acting uses, so `utopia eval --set algo.behaviour.greedy_weights=...` can
+  // compare the two on one run.
+  double greedy_average_half_life = 1000;
 };
 
 struct ModelBasedOptions {
