@@ -54,7 +54,19 @@ grep -q "stopped by an error: .*non-finite" "$dir.nan/log.txt" || fail "log.txt 
 # 4. utopia eval stops on the first SIGTERM with 130 and prints no result.
 "$utopia" eval "$dir" --episodes 20000000 > "$dir.eval.txt" 2>&1 &
 evaluating=$!
-sleep 1
+# Signal it once utopia itself (not the shell before its exec) catches SIGTERM (signal 15,
+# bit 14 of SigCgt): loading LibTorch on a busy machine can take longer than any fixed
+# sleep, and until the handler is there the default action kills it.
+binary=$(readlink -f "$utopia")
+for _ in $(seq 1 600); do
+  caught=$(awk '/^SigCgt:/ {print $2}' "/proc/$evaluating/status" 2> /dev/null || true)
+  if [ "$(readlink "/proc/$evaluating/exe" 2> /dev/null)" = "$binary" ] && [ -n "$caught" ] &&
+    (( (16#$caught >> 14) & 1 )); then
+    break
+  fi
+  sleep 0.05
+done
+sleep 0.5  # into the episodes
 kill -TERM "$evaluating"
 start=$(date +%s)
 wait "$evaluating"
