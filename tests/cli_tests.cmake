@@ -61,8 +61,12 @@ add_test(NAME cli.bench
 add_test(NAME cli.distributed
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_distributed.sh ${UTOPIA_BIN} ${EXPERIMENTS}
                  ${CLI_WORK}/distributed)
+# inspect-filter on a small UTOPIA run: group and feature tables, --json, refusals.
+add_test(NAME cli.inspect_filter
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_inspect_filter.sh ${UTOPIA_BIN} ${EXPERIMENTS}
+                 ${CLI_WORK}/inspect_filter)
 set_tests_properties(cli.run_eval_resume cli.sigterm_resume cli.hardening cli.signals cli.bench
-                     cli.distributed PROPERTIES TIMEOUT 300)
+                     cli.distributed cli.inspect_filter PROPERTIES TIMEOUT 300)
 # utopia bench --launcher slurm on a one-node Slurm started for the test (root and
 # Debian's slurmctld, slurmd, slurm-client and munge; skipped without them).
 add_test(NAME cli.slurm

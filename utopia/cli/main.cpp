@@ -255,13 +255,26 @@ int cmd_inspect_filter(const std::string& run_dir, const runner::InspectFilterOp
       std::printf(" %12.3f", e["sensitivity"][g["name"].get<std::string>()].get<double>());
     std::printf("\n");
   }
-  if (report.contains("split")) {
-    std::printf(
-        "learned split of agent 0 (w_x relevant, w_y transition-irrelevant, w_z "
-        "reward-irrelevant)\n");
-    for (auto it = report["split"].begin(); it != report["split"].end(); ++it)
-      std::printf("  %-16s %.3f %.3f %.3f\n", it.key().c_str(), (*it)[0].get<double>(),
-                  (*it)[1].get<double>(), (*it)[2].get<double>());
+  const json& first = report["sweep"][0];
+  const bool has_split = report.contains("split");
+  std::printf("by feature: sensitivity at purify_from %lld, scale %.3g%s\n",
+              static_cast<long long>(first["purify_from"].get<int64_t>()),
+              first["scale"].get<double>(),
+              has_split ? "; learned split of agent 0 (w_x relevant, w_y transition-irrelevant, "
+                          "w_z reward-irrelevant)"
+                        : "");
+  std::printf("  %-24s %11s%s\n", "feature", "sensitivity", has_split ? "    w_x   w_y   w_z" : "");
+  for (const json& name : report["features"]) {  // in the observation's order
+    const std::string feature = name.get<std::string>();
+    const json& value = first["feature_sensitivity"][feature];
+    const std::string kept = value.is_null() ? "-" : fmt::format("{:.3f}", value.get<double>());
+    std::string split;
+    if (has_split) {
+      const json& w = report["split"][feature];
+      split = fmt::format("  {:.3f} {:.3f} {:.3f}", w[0].get<double>(), w[1].get<double>(),
+                          w[2].get<double>());
+    }
+    std::printf("  %-24s %11s%s\n", feature.c_str(), kept.c_str(), split.c_str());
   }
   return 0;
 }

@@ -29,9 +29,15 @@ nlohmann::json inspect_filter(algos::Algorithm& trained, const envs::EnvSpec& sp
   const bool exact = o.step.empty() ? algorithm.purifier().exact_guidance() : o.step == "exact";
   auto gen = at::make_generator<at::CPUGeneratorImpl>(o.seed);
   auto permutation = torch::randperm(x0.size(0), gen, torch::kInt64);
+  std::vector<std::string> feature_names;
+  for (int64_t f = 0; f < spec.obs_dim; ++f)
+    feature_names.push_back(static_cast<size_t>(f) < spec.obs_features.size()
+                                ? spec.obs_features[static_cast<size_t>(f)]
+                                : "f" + std::to_string(f));
 
   nlohmann::json report;
   report["purifier"] = algos::to_string(mo.purifier);
+  report["features"] = feature_names;
   for (const auto& g : groups)
     report["groups"].push_back({{"name", g.name}, {"features", g.features}});
   for (int64_t from : froms)
@@ -49,23 +55,36 @@ nlohmann::json inspect_filter(algos::Algorithm& trained, const envs::EnvSpec& sp
         resampled.index_copy_(2, index, x0.index_select(0, permutation).index_select(2, index));
         auto g1 = gen.clone();
         auto out = algorithm.purifier().purify(resampled, context, g1, from, scale, exact);
-        const double input_change =
-            (resampled - x0).index_select(2, index).abs().mean().item<double>();
-        const double output_change =
-            (out - base).index_select(2, index).abs().mean().item<double>();
-        entry["sensitivity"][g.name] = input_change > 0 ? output_change / input_change : 0.0;
+        // Mean |change| per feature over rows and agents, one value per feature of the group.
+        const auto per_feature = [&](const torch::Tensor& change) {
+          auto mean = change.index_select(2, index).abs().mean(std::vector<int64_t>{0, 1});
+          mean = mean.to(torch::kFloat64).contiguous();
+          return std::vector<double>(mean.data_ptr<double>(),
+                                     mean.data_ptr<double>() + mean.numel());
+        };
+        const std::vector<double> input_change = per_feature(resampled - x0);
+        const std::vector<double> output_change = per_feature(out - base);
+        double input_total = 0, output_total = 0;
+        for (size_t i = 0; i < g.features.size(); ++i) {
+          input_total += input_change[i];
+          output_total += output_change[i];
+          // The same ratio feature by feature (null for a feature the rows never vary):
+          // which of a group's features the filter keeps, e.g. one of several task features
+          // that say the same thing.
+          entry["feature_sensitivity"][feature_names[static_cast<size_t>(g.features[i])]] =
+              input_change[i] > 0 ? nlohmann::json(output_change[i] / input_change[i])
+                                  : nlohmann::json(nullptr);
+        }
+        entry["sensitivity"][g.name] = input_total > 0 ? output_total / input_total : 0.0;
       }
       report["sweep"].push_back(entry);
     }
   auto split = algorithm.purifier().split_weights();
   if (split.defined())
-    for (int64_t f = 0; f < spec.obs_dim; ++f) {
-      const std::string feature = static_cast<size_t>(f) < spec.obs_features.size()
-                                      ? spec.obs_features[static_cast<size_t>(f)]
-                                      : "f" + std::to_string(f);
-      report["split"][feature] = {split[0][f][0].item<double>(), split[0][f][1].item<double>(),
-                                  split[0][f][2].item<double>()};
-    }
+    for (int64_t f = 0; f < spec.obs_dim; ++f)
+      report["split"][feature_names[static_cast<size_t>(f)]] = {split[0][f][0].item<double>(),
+                                                                split[0][f][1].item<double>(),
+                                                                split[0][f][2].item<double>()};
   return report;
 }
 

@@ -29,8 +29,13 @@ struct InspectFilterOptions {
   uint64_t seed = 1;                 // sampling noise and the resampling permutation
 };
 
-// A JSON report: {"purifier": kind, "groups": [{name, features}], "sweep": [{purify_from, scale,
-// sensitivity: {group: value}}], "split": {feature: [w_x, w_y, w_z] of agent 0} }.
+// A JSON report: {"purifier": kind, "features": [name of each observation feature, in
+// order], "groups": [{name, features}], "sweep": [{purify_from, scale,
+// step, sensitivity: {group: value}, feature_sensitivity: {feature: value or null}}],
+// "split": {feature: [w_x, w_y, w_z] of agent 0} }. A feature's sensitivity is measured
+// under its group's resampling: mean |change of its purified value| / mean |change of its
+// input| over rows and agents (null when its input never changes); a group's is the same
+// ratio over all its features.
 // Throws UserError when `algorithm` is not model-based.
 nlohmann::json inspect_filter(algos::Algorithm& algorithm, const envs::EnvSpec& spec,
                               const InspectFilterOptions& options);
