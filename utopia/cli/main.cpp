@@ -266,11 +266,11 @@ int cmd_inspect_filter(const std::string& run_dir, const runner::InspectFilterOp
   std::printf("  %-24s %11s%s\n", "feature", "sensitivity", has_split ? "    w_x   w_y   w_z" : "");
   for (const json& name : report["features"]) {  // in the observation's order
     const std::string feature = name.get<std::string>();
-    const json& value = first["feature_sensitivity"][feature];
+    const json& value = first.at("feature_sensitivity").at(feature);
     const std::string kept = value.is_null() ? "-" : fmt::format("{:.3f}", value.get<double>());
     std::string split;
     if (has_split) {
-      const json& w = report["split"][feature];
+      const json& w = report.at("split").at(feature);
       split = fmt::format("  {:.3f} {:.3f} {:.3f}", w[0].get<double>(), w[1].get<double>(),
                           w[2].get<double>());
     }
