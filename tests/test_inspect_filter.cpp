@@ -18,6 +18,7 @@
 #include <catch2/catch.hpp>
 
 #include "env_test_util.h"
+#include "model_based_test_util.h"
 #include "modules/diffusion_schedule.h"
 #include "utopia/algos/model_based/model_based.h"
 #include "utopia/algos/scripted/scripted.h"
@@ -32,14 +33,8 @@ namespace {
 const char* const kNoisyMmdp = R"({"name": "mmdp", "wrappers": [{"name": "distractors", "k": 2}]})";
 
 algos::ModelBasedOptions small_options(algos::PurifierKind purifier) {
-  algos::ModelBasedOptions o;
+  algos::ModelBasedOptions o = test::small_model_based_options(16);
   o.purifier = purifier;
-  o.world_model.deter = o.world_model.hidden = o.world_model.embed = 16;
-  o.world_model.groups = o.world_model.classes = 4;
-  o.diffusion.widths = {16};
-  o.guidance.hidden = 16;
-  o.behaviour.hidden = 16;
-  o.prefill_steps = 0;
   return o;
 }
 

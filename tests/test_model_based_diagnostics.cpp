@@ -11,6 +11,7 @@
 #include <catch2/catch.hpp>
 
 #include "envs/env.h"
+#include "model_based_test_util.h"
 #include "modules/agent_id.h"
 #include "utopia/algos/model_based/imagination.h"
 #include "utopia/algos/model_based/model_based.h"
@@ -60,18 +61,6 @@ class CountdownEnv final : public envs::Env {
   int t_ = 0;
 };
 
-// A small learner acting from the first step: world model of width `width`, 4 x 4 latents.
-algos::ModelBasedOptions small_options(int64_t width) {
-  algos::ModelBasedOptions o;
-  o.world_model.deter = o.world_model.hidden = o.world_model.embed = width;
-  o.world_model.groups = o.world_model.classes = 4;
-  o.diffusion.widths = {16};
-  o.guidance.hidden = 16;
-  o.behaviour.hidden = 16;
-  o.prefill_steps = 0;
-  return o;
-}
-
 // A learner on `num_envs` copies of the countdown, trained one batch of episodes at a time.
 struct CountdownRun {
   CountdownRun(const algos::ModelBasedOptions& options, int num_envs)
@@ -113,7 +102,7 @@ TEST_CASE("diagnostics: an exact world model imagines the real return of its sta
   const int64_t sequence_length = GENERATE(0, 2);
   INFO("sequence_length " << sequence_length);
   torch::manual_seed(3);
-  algos::ModelBasedOptions o = small_options(32);
+  algos::ModelBasedOptions o = test::small_model_based_options(32);
   o.world_model.sequence_length = sequence_length;
   o.purifier = algos::PurifierKind::shared_encoder;
   o.world_model.lr = 3e-3;
@@ -157,7 +146,7 @@ TEST_CASE("diagnostics: an exact world model imagines the real return of its sta
 
 TEST_CASE("diagnostics: UTOPIA logs its split weights per feature group", "[algos][diagnostics]") {
   torch::manual_seed(4);
-  algos::ModelBasedOptions o = small_options(16);
+  algos::ModelBasedOptions o = test::small_model_based_options(16);
   o.behaviour.starts = 16;
   o.model_updates_per_step = 0.25;
   o.behaviour_updates_per_step = 0.25;
@@ -183,7 +172,7 @@ TEST_CASE("the split stays at its initial weights through guidance.split_warmup 
   const double e2 = std::exp(2.0), initial_x = e2 / (e2 + 2.0), initial_z = 1.0 / (e2 + 2.0);
   const auto last_split = [](int64_t warmup) {
     torch::manual_seed(4);
-    algos::ModelBasedOptions o = small_options(16);
+    algos::ModelBasedOptions o = test::small_model_based_options(16);
     o.behaviour.starts = 16;
     o.model_updates_per_step = 0.25;  // 4 world-model updates (16 steps) in the batch
     o.behaviour_updates_per_step = 0.25;
@@ -203,7 +192,7 @@ TEST_CASE("behaviour.actor_input decoded: the actor acts on the decoder's output
   // With the decoder's parameters zeroed its output is 0 for every agent and step, so the
   // greedy joint action is the actor's on (0, id_i) at every step, whatever the agents see.
   torch::manual_seed(6);
-  algos::ModelBasedOptions o = small_options(16);
+  algos::ModelBasedOptions o = test::small_model_based_options(16);
   o.behaviour.actor_input = algos::ActorInput::decoded;
   CountdownRun run(o, 1);
   {
@@ -230,7 +219,7 @@ TEST_CASE("behaviour.greedy_noise and explore_noise none: acting is a function o
   // the product of the alphas down to 1 is abar_d*: the purifier returns x0 itself, and
   // the greedy joint action is the actor's on the normalised observation at every step.
   torch::manual_seed(7);
-  algos::ModelBasedOptions o = small_options(16);
+  algos::ModelBasedOptions o = test::small_model_based_options(16);
   o.purifier = algos::PurifierKind::diffusion;
   o.diffusion.purify_from = 15;  // noised far (sqrt(1 - abar) / sqrt(abar) about 2.4)
   o.behaviour.greedy_noise = algos::PurifyNoise::none;
@@ -295,7 +284,7 @@ TEST_CASE("behaviour.greedy_weights average: greedy acting uses the checkpointed
   // afterwards flips the live weights' first greedy action of every episode (2 actions,
   // both available; later ones see other last actions) and none of the average's.
   torch::manual_seed(3);
-  algos::ModelBasedOptions o = small_options(16);
+  algos::ModelBasedOptions o = test::small_model_based_options(16);
   o.behaviour.greedy_noise = algos::PurifyNoise::none;
   o.behaviour.greedy_weights = algos::GreedyWeights::average;
   o.behaviour.greedy_average_half_life = 1e-6;
