@@ -8,7 +8,7 @@ rm -rf "$dir" && mkdir -p "$dir"
 fail() { echo "FAILED: $*" >&2; exit 1; }
 
 "$utopia" run "$experiments/quickstart.json" --out "$dir/utopia" --set train.episodes=10 \
-  --set eval.interval=100000 --set eval.episodes=1 --quiet > "$dir/run.txt" 2>&1 ||
+  --set checkpoint.interval=50 --set checkpoint.keep=10 --set eval.interval=100000 --set eval.episodes=1 --quiet > "$dir/run.txt" 2>&1 ||
   fail "run exited $?: $(cat "$dir/run.txt")"
 "$utopia" inspect-filter "$dir/utopia" --purify-from 2 --purify-from 5 --scale 0 --scale 10 \
   > "$dir/text.txt" 2>&1 || fail "inspect-filter exited $?: $(cat "$dir/text.txt")"
@@ -46,6 +46,21 @@ for line in text:
             assert abs(float(parts[1]) - value) < 6e-4, (parts, value)
         assert abs(float(parts[2]) - report["split"][parts[0]][0]) < 6e-4
 PY
+
+# --checkpoint: an earlier checkpoint is read instead of the latest, and named in the header.
+first=$(ls "$dir"/utopia/checkpoints/*.utck | sort | head -n 1)
+latest=$(ls "$dir"/utopia/checkpoints/*.utck | sort | tail -n 1)
+[ "$first" != "$latest" ] || fail "expected two checkpoints or more: $(ls "$dir"/utopia/checkpoints)"
+"$utopia" inspect-filter "$dir/utopia" --checkpoint "$first" --purify-from 2 --scale 0 \
+  > "$dir/first.txt" 2>&1 || fail "inspect-filter --checkpoint exited $?: $(cat "$dir/first.txt")"
+grep -q "checkpoint $first\$" "$dir/first.txt" || fail "header: $(head -n 1 "$dir/first.txt")"
+"$utopia" inspect-filter "$dir/utopia" --checkpoint "$latest" --purify-from 2 --scale 0 \
+  > "$dir/latest.txt" 2>&1 || fail "inspect-filter --checkpoint latest file exited $?"
+# the latest file by name gives the default's figures; the earlier one a different split
+diff <(tail -n +2 "$dir/latest.txt") <(tail -n +2 "$dir/text.txt" | grep -v '^  5 ' | grep -v '^  2  *10 ') \
+  > /dev/null || fail "the latest checkpoint by name differs from the default"
+! diff -q <(tail -n +2 "$dir/first.txt") <(tail -n +2 "$dir/latest.txt") > /dev/null ||
+  fail "the first checkpoint gave the latest's report"
 
 "$utopia" run "$experiments/mmdp_qmix.json" --out "$dir/qmix" --set train.env_steps=100 \
   --set eval.interval=100000 --set eval.episodes=1 --quiet > "$dir/qmix.txt" 2>&1 ||

@@ -230,9 +230,9 @@ int cmd_eval(const std::string& run_dir, std::optional<int> episodes, const std:
   return 0;
 }
 
-int cmd_inspect_filter(const std::string& run_dir, const runner::InspectFilterOptions& options,
-                       bool as_json) {
-  runner::LoadedRun run = runner::load_run(run_dir, "latest");
+int cmd_inspect_filter(const std::string& run_dir, const std::string& which,
+                       const runner::InspectFilterOptions& options, bool as_json) {
+  runner::LoadedRun run = runner::load_run(run_dir, which);
   const runner::Experiment& x = run.experiment;
   const std::string& path = run.checkpoint;
   json report = runner::inspect_filter(*run.algorithm, run.spec, options);
@@ -563,6 +563,7 @@ int main(int argc, char** argv) {
 
   runner::InspectFilterOptions inspect_options;
   bool inspect_json = false;
+  std::string inspect_checkpoint = "latest";
   CLI::App* inspect = app.add_subcommand(
       "inspect-filter", "what a model-based run's purifier keeps and filters, per feature group");
   inspect->add_option("run_dir", run_dir, "run directory")->required();
@@ -575,6 +576,10 @@ int main(int argc, char** argv) {
   inspect->add_option("--step", inspect_options.step, "guidance step rule (default: the run's)")
       ->check(CLI::IsMember({"first_order", "exact"}));
   inspect->add_option("--seed", inspect_options.seed, "sampling seed")->capture_default_str();
+  inspect
+      ->add_option("--checkpoint", inspect_checkpoint,
+                   "the checkpoint to inspect: latest, or a checkpoint file")
+      ->capture_default_str();
   inspect->add_flag("--json", inspect_json, "print the report as JSON");
 
   std::string render_map = "3m", render_policy = "heuristic", render_checkpoint = "latest",
@@ -658,7 +663,8 @@ int main(int argc, char** argv) {
       return bench_list ? cmd_bench_list(bench_options) : cmd_bench(bench_options);
     if (report->parsed()) return cmd_report(report_dir);
     if (plot->parsed()) return cmd_plot(plot_runs, plot_out, plot_metric);
-    if (inspect->parsed()) return cmd_inspect_filter(run_dir, inspect_options, inspect_json);
+    if (inspect->parsed())
+      return cmd_inspect_filter(run_dir, inspect_checkpoint, inspect_options, inspect_json);
     if (render->parsed())
       return cmd_render(render_map, render_policy, render_checkpoint, render_out, render_seed,
                         render_frame);
