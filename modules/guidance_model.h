@@ -57,6 +57,12 @@ struct GuidanceBatch {
   // [B] 1 for the rows of the episodes the split is tested on and the predictors are
   // not trained on (SplitTest::held_out; unused by the divergence test).
   torch::Tensor held_out;
+  // [B, N, O] 1 keep, 0 drop to the mean: random contexts for the reward and value tests
+  // (GuidanceConfig::context_dropout). The predictors R and V train on obs * predictor_keep;
+  // the split's z test drops its z parts from obs * split_keep, so a task feature that
+  // another one duplicates still counts in the rows where the other is missing. Undefined:
+  // every feature is kept.
+  torch::Tensor predictor_keep, split_keep;
 };
 
 struct GuidanceLosses {

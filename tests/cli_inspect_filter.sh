@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # utopia inspect-filter on a small UTOPIA run of mmdp with distractors: the group table
-# and the per-feature table in text, the same numbers in --json; a model-free run and a
-# d* outside 1..D are refused with exit code 2.
+# and the per-feature table in text, the same numbers in --json, an earlier checkpoint by
+# name; a model-free run, a d* outside 1..D and a purity power below 1 are refused with
+# exit code 2.
 set -euo pipefail
 utopia=$1 experiments=$2 dir=$3
 rm -rf "$dir" && mkdir -p "$dir"
@@ -13,10 +14,11 @@ fail() { echo "FAILED: $*" >&2; exit 1; }
 "$utopia" inspect-filter "$dir/utopia" --purify-from 2 --purify-from 5 --scale 0 --scale 10 \
   > "$dir/text.txt" 2>&1 || fail "inspect-filter exited $?: $(cat "$dir/text.txt")"
 text=$(cat "$dir/text.txt")
-grep -q "purify_from  scale            task   distractor" <<< "$text" || fail "no group table: $text"
-[ "$(grep -Ec '^  (2|5) +(0|10) +[0-9]+\.[0-9]{3} +[0-9]+\.[0-9]{3}$' <<< "$text")" -eq 4 ] ||
+grep -q "purify_from  scale    power          task   distractor" <<< "$text" ||
+  fail "no group table: $text"
+[ "$(grep -Ec '^  (2|5) +(0|10) +1 +[0-9]+\.[0-9]{3} +[0-9]+\.[0-9]{3}$' <<< "$text")" -eq 4 ] ||
   fail "expected 4 sweep rows: $text"
-grep -q "by feature: sensitivity at purify_from 2, scale 0; learned split of agent 0" <<< "$text" ||
+grep -q "by feature: sensitivity at purify_from 2, scale 0, power 1; learned split of agent 0" <<< "$text" ||
   fail "no per-feature table: $text"
 # mmdp's 11 features and the 4 distractors, in the observation's order, with the split.
 rows=$(grep -E '^  [a-z_A-Z0-9]+ +([0-9]+\.[0-9]{3}|-)  [0-9]\.[0-9]{3} [0-9]\.[0-9]{3} [0-9]\.[0-9]{3}$' <<< "$text")
@@ -31,12 +33,12 @@ import json, sys
 report = json.load(open(sys.argv[1]))
 text = open(sys.argv[2]).read().splitlines()
 entry = report["sweep"][0]
-assert entry["purify_from"] == 2 and entry["scale"] == 0, entry
+assert entry["purify_from"] == 2 and entry["scale"] == 0 and entry["purity_power"] == 1, entry
 assert len(report["features"]) == 15 and report["features"][-1] == "distractor3"
 # the text's first sweep row and its per-feature column are the same figures, rounded
 row = next(l.split() for l in text if l.startswith("  2 ") and l.split()[1] == "0")
-assert abs(float(row[2]) - entry["sensitivity"]["task"]) < 6e-4, (row, entry["sensitivity"])
-assert abs(float(row[3]) - entry["sensitivity"]["distractor"]) < 6e-4
+assert abs(float(row[3]) - entry["sensitivity"]["task"]) < 6e-4, (row, entry["sensitivity"])
+assert abs(float(row[4]) - entry["sensitivity"]["distractor"]) < 6e-4
 for line in text:
     parts = line.split()
     if len(parts) == 5 and parts[0] in entry["feature_sensitivity"]:
@@ -70,10 +72,14 @@ set +e
 code_qmix=$?
 "$utopia" inspect-filter "$dir/utopia" --purify-from 21 > "$dir/range.txt" 2>&1
 code_range=$?
+"$utopia" inspect-filter "$dir/utopia" --purity-power 0.5 > "$dir/power.txt" 2>&1
+code_power=$?
 set -e
 [ $code_qmix -eq 2 ] || fail "a QMIX run exited $code_qmix: $(cat "$dir/qmix_inspect.txt")"
 grep -q "inspect-filter needs a model-based run" "$dir/qmix_inspect.txt" ||
   fail "$(cat "$dir/qmix_inspect.txt")"
 [ $code_range -eq 2 ] || fail "--purify-from 21 exited $code_range: $(cat "$dir/range.txt")"
 grep -q "purify-from must be in 1..20, got 21" "$dir/range.txt" || fail "$(cat "$dir/range.txt")"
+[ $code_power -eq 2 ] || fail "--purity-power 0.5 exited $code_power: $(cat "$dir/power.txt")"
+grep -q "purity-power must be in 1..64, got 0.5" "$dir/power.txt" || fail "$(cat "$dir/power.txt")"
 echo "inspect-filter: ok"

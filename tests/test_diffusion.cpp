@@ -216,6 +216,67 @@ TEST_CASE("the held-out split test trains the predictors on one half, tests on t
   REQUIRE_THROWS_WITH(held_out->losses(b), Catch::Contains("needs batch.held_out"));
 }
 
+TEST_CASE("random contexts: R and V see the kept features, T the whole observation",
+          "[modules][guidance]") {
+  torch::manual_seed(5);
+  modules::GuidanceModelOptions o;
+  o.n_agents = 2;
+  o.obs_dim = 3;
+  o.n_actions = 2;
+  o.hidden = 8;
+  o.split_test = modules::SplitTest::held_out;
+  modules::GuidanceModel model(o);
+  torch::manual_seed(6);
+  modules::GuidanceBatch b;
+  b.obs = torch::randn({6, 2, 3});
+  b.next_obs = torch::randn({6, 2, 3});
+  b.joint_action = torch::one_hot(torch::randint(0, 2, {6, 2}), 2).flatten(1).to(torch::kFloat32);
+  b.reward = torch::randn({6});
+  b.value_target = torch::randn({6});
+  b.mask = torch::tensor({1.f, 1.f, 1.f, 1.f, 0.f, 1.f});
+  b.held_out = torch::tensor({0.f, 1.f, 0.f, 1.f, 1.f, 0.f});
+  const auto plain = model->losses(b);
+
+  // Keeping every feature is the plain test, to the bit.
+  modules::GuidanceBatch all_kept = b;
+  all_kept.predictor_keep = torch::ones({6, 2, 3});
+  all_kept.split_keep = torch::ones({6, 2, 3});
+  const auto kept = model->losses(all_kept);
+  CHECK(kept.predictors.item<double>() == plain.predictors.item<double>());
+  CHECK(kept.split.item<double>() == plain.split.item<double>());
+
+  // Dropping: R and V train on obs * keep (their losses are those of the masked batch),
+  // T on the whole observation; the split loss is the masked batch's except T's term.
+  const auto keep = torch::bernoulli(torch::full({6, 2, 3}, 0.5));
+  modules::GuidanceBatch random = b;
+  random.predictor_keep = keep;
+  random.split_keep = keep;
+  modules::GuidanceBatch masked = b;
+  masked.obs = b.obs * keep;
+  const auto r = model->losses(random), m = model->losses(masked);
+  CHECK(r.reward == m.reward);
+  CHECK(r.value == m.value);
+  CHECK(r.transition == plain.transition);
+  CHECK(r.transition != m.transition);
+  CHECK(r.bottleneck == plain.bottleneck);
+
+  // The random contexts are tested against the real targets only.
+  auto divergence_options = o;
+  divergence_options.split_test = modules::SplitTest::divergence;
+  modules::GuidanceModel divergence(divergence_options);
+  REQUIRE_THROWS_WITH(divergence->losses(random), Catch::Contains("need the held-out split test"));
+  auto config = [](const char* split_test) {
+    return nlohmann::json{
+        {"env", {{"name", "mmdp"}}},
+        {"algo",
+         {{"name", "utopia"},
+          {"guidance", {{"split_test", split_test}, {"context_dropout", 0.25}}}}}};
+  };
+  REQUIRE_NOTHROW(runner::parse_experiment(config("held_out"), "x"));
+  REQUIRE_THROWS_WITH(runner::parse_experiment(config("divergence"), "x"),
+                      Catch::Contains("algo.guidance.context_dropout: needs guidance.split_test"));
+}
+
 namespace {
 struct SplitOutcome {
   double noise_x_max = 0, task_x_mean = 0;

@@ -7,7 +7,8 @@
 // divides by sqrt(alpha_1). The same sampling noise in both passes cancels, so a change of
 // the input comes out scaled by c g with c = sqrt(ab_2) / sqrt(alpha_1 alpha_2) (1 up to
 // rounding): the relative sensitivity of a feature is c g(nw) of its split,
-// nw = w_y + w_z. At d* = 1 it is c = sqrt(ab_1) / sqrt(alpha_1), whatever the scale.
+// nw = w_y + w_z (nw^p with the purity power p). At d* = 1 it is c = sqrt(ab_1) /
+// sqrt(alpha_1), whatever the scale.
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
@@ -103,6 +104,7 @@ TEST_CASE("inspect-filter: with a zero denoiser each feature keeps its split's s
   runner::InspectFilterOptions o;
   o.purify_from = {1, 2};
   o.scales = {0.0, s};
+  o.purity_powers = {1.0, 2.0};  // the purity weight of a feature is then nw or nw^2
   o.step = exact ? "exact" : "first_order";
   const nlohmann::json report = runner::inspect_filter(run.learner, spec, o);
 
@@ -117,22 +119,26 @@ TEST_CASE("inspect-filter: with a zero denoiser each feature keeps its split's s
   REQUIRE(report["split"][spec.obs_features[0]][0].get<double>() ==
           Approx(softmax_first(2, 0, 0)).epsilon(1e-6));
 
-  // Sweep order: purify_from outer, scale inner.
-  REQUIRE(report["sweep"].size() == 4);
+  // Sweep order: purify_from outer, then scale, power inner.
+  REQUIRE(report["sweep"].size() == 8);
   struct Expected {
     int64_t from;
-    double scale, task, noise;
+    double scale, power, task, noise;
   };
-  const std::vector<Expected> expected = {{1, 0.0, c1, c1},
-                                          {1, s, c1, c1},
-                                          {2, 0.0, c2, c2},
-                                          {2, s, c2 * shrink(nw_task), c2 * shrink(nw_noise)}};
+  const auto guided = [&](double power) {
+    return Expected{2, s, power, c2 * shrink(std::pow(nw_task, power)),
+                    c2 * shrink(std::pow(nw_noise, power))};
+  };
+  const std::vector<Expected> expected = {
+      {1, 0.0, 1.0, c1, c1}, {1, 0.0, 2.0, c1, c1}, {1, s, 1.0, c1, c1}, {1, s, 2.0, c1, c1},
+      {2, 0.0, 1.0, c2, c2}, {2, 0.0, 2.0, c2, c2}, guided(1.0),         guided(2.0)};
   for (size_t k = 0; k < expected.size(); ++k) {
     const nlohmann::json& entry = report["sweep"][k];
     const Expected& e = expected[k];
-    INFO("purify_from " << e.from << ", scale " << e.scale);
+    INFO("purify_from " << e.from << ", scale " << e.scale << ", power " << e.power);
     REQUIRE(entry["purify_from"] == e.from);
     REQUIRE(entry["scale"].get<double>() == e.scale);
+    REQUIRE(entry["purity_power"].get<double>() == e.power);
     REQUIRE(entry["step"] == (exact ? "exact" : "first_order"));
     REQUIRE(entry["sensitivity"]["task"].get<double>() == Approx(e.task).epsilon(1e-4));
     REQUIRE(entry["sensitivity"]["distractor"].get<double>() == Approx(e.noise).epsilon(1e-4));
@@ -153,8 +159,11 @@ TEST_CASE("inspect-filter: with a zero denoiser each feature keeps its split's s
     REQUIRE_FALSE(entry["feature_sensitivity"]["time"].is_null());
   }
   // The guidance is what separates the groups here: at scale s the distractors keep less.
-  REQUIRE(report["sweep"][3]["sensitivity"]["distractor"].get<double>() <
-          report["sweep"][3]["sensitivity"]["task"].get<double>() - 0.1);
+  REQUIRE(report["sweep"][6]["sensitivity"]["distractor"].get<double>() <
+          report["sweep"][6]["sensitivity"]["task"].get<double>() - 0.1);
+  // The power spares the task features (nw 0.21) far more than the distractors (nw 0.91).
+  REQUIRE(report["sweep"][7]["sensitivity"]["task"].get<double>() >
+          report["sweep"][6]["sensitivity"]["task"].get<double>());
 }
 
 TEST_CASE("inspect-filter: Dreamer-MA's identity purifier keeps every feature whole",
@@ -191,4 +200,8 @@ TEST_CASE("inspect-filter refuses what it cannot inspect", "[runner][inspect_fil
         runner::inspect_filter(run.learner, spec, o),
         Catch::Contains("--purify-from must be in 1..20, got " + std::to_string(from)));
   }
+  runner::InspectFilterOptions below_one;
+  below_one.purity_powers = {0.5};
+  REQUIRE_THROWS_WITH(runner::inspect_filter(run.learner, spec, below_one),
+                      Catch::Contains("--purity-power must be in 1..64, got 0.5"));
 }

@@ -245,21 +245,21 @@ int cmd_inspect_filter(const std::string& run_dir, const std::string& which,
               x.env_name.c_str(), path.c_str());
   std::printf("relative sensitivity of the purified observation to each group's inputs (%s step)\n",
               report["sweep"][0]["step"].get<std::string>().c_str());
-  std::printf("  %-12s %-8s", "purify_from", "scale");
+  std::printf("  %-12s %-8s %-6s", "purify_from", "scale", "power");
   for (const auto& g : report["groups"]) std::printf(" %12s", g["name"].get<std::string>().c_str());
   std::printf("\n");
   for (const auto& e : report["sweep"]) {
-    std::printf("  %-12lld %-8.3g", static_cast<long long>(e["purify_from"].get<int64_t>()),
-                e["scale"].get<double>());
+    std::printf("  %-12lld %-8.3g %-6.3g", static_cast<long long>(e["purify_from"].get<int64_t>()),
+                e["scale"].get<double>(), e["purity_power"].get<double>());
     for (const auto& g : report["groups"])
       std::printf(" %12.3f", e["sensitivity"][g["name"].get<std::string>()].get<double>());
     std::printf("\n");
   }
   const json& first = report["sweep"][0];
   const bool has_split = report.contains("split");
-  std::printf("by feature: sensitivity at purify_from %lld, scale %.3g%s\n",
+  std::printf("by feature: sensitivity at purify_from %lld, scale %.3g, power %.3g%s\n",
               static_cast<long long>(first["purify_from"].get<int64_t>()),
-              first["scale"].get<double>(),
+              first["scale"].get<double>(), first["purity_power"].get<double>(),
               has_split ? "; learned split of agent 0 (w_x relevant, w_y transition-irrelevant, "
                           "w_z reward-irrelevant)"
                         : "");
@@ -573,6 +573,8 @@ int main(int argc, char** argv) {
                       "noise steps d* to sweep (default: the run's)");
   inspect->add_option("--scale", inspect_options.scales,
                       "guidance scales to sweep (default: the run's)");
+  inspect->add_option("--purity-power", inspect_options.purity_powers,
+                      "powers p on the purity weights (w_y + w_z)^p to sweep (default: the run's)");
   inspect->add_option("--step", inspect_options.step, "guidance step rule (default: the run's)")
       ->check(CLI::IsMember({"first_order", "exact"}));
   inspect->add_option("--seed", inspect_options.seed, "sampling seed")->capture_default_str();

@@ -22,15 +22,16 @@ struct EnvSpec;
 namespace utopia::runner {
 
 struct InspectFilterOptions {
-  int64_t episodes = 64;             // replay episodes whose observations are used
-  std::vector<int64_t> purify_from;  // d* values to report (empty: the run's own)
-  std::vector<double> scales;        // guidance scales to report (empty: the run's own)
-  std::string step;                  // "first_order" | "exact" ("": the run's own)
-  uint64_t seed = 1;                 // sampling noise and the resampling permutation
+  int64_t episodes = 64;              // replay episodes whose observations are used
+  std::vector<int64_t> purify_from;   // d* values to report (empty: the run's own)
+  std::vector<double> scales;         // guidance scales to report (empty: the run's own)
+  std::string step;                   // "first_order" | "exact" ("": the run's own)
+  std::vector<double> purity_powers;  // powers on the purity weights (empty: the run's own)
+  uint64_t seed = 1;                  // sampling noise and the resampling permutation
 };
 
 // A JSON report: {"purifier": kind, "features": [name of each observation feature, in
-// order], "groups": [{name, features}], "sweep": [{purify_from, scale,
+// order], "groups": [{name, features}], "sweep": [{purify_from, scale, purity_power,
 // step, sensitivity: {group: value}, feature_sensitivity: {feature: value or null}}],
 // "split": {feature: [w_x, w_y, w_z] of agent 0} }. A feature's sensitivity is measured
 // under its group's resampling: mean |change of its purified value| / mean |change of its

@@ -306,10 +306,15 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
   auto odd_slot = torch::tensor(s.slots, torch::kInt64).remainder(2).to(torch::kFloat32);
   g.held_out = odd_slot.unsqueeze(1).expand({odd_slot.size(0), steps}).flatten();
   const auto filled = g.mask.nonzero().squeeze(1);
-  auto rows = at_most_batch_rows(filled, rank_rows(filled.size(0), group_)).local;
+  const modules::PickedRows picked = at_most_batch_rows(filled, rank_rows(filled.size(0), group_));
   for (auto* t :
        {&g.obs, &g.next_obs, &g.joint_action, &g.reward, &g.value_target, &g.mask, &g.held_out})
-    *t = t->index_select(0, rows);
+    *t = t->index_select(0, picked.local);
+  if (const double q = options_.guidance.context_dropout; q > 0) {
+    const modules::BatchNoise noise = update_noise(picked.layout);
+    g.predictor_keep = noise.rand(g.obs.sizes().vec()).ge(q).to(torch::kFloat32);
+    g.split_keep = noise.rand(g.obs.sizes().vec()).ge(q).to(torch::kFloat32);
+  }
   return g;
 }
 

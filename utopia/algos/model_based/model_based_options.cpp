@@ -69,6 +69,7 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
       g.enum_choice("step", o.guidance.step,
                     {{"first_order", GuidanceStep::first_order}, {"exact", GuidanceStep::exact}});
   o.guidance.beta = g.real("beta", o.guidance.beta, 0.0);
+  o.guidance.purity_power = g.real("purity_power", o.guidance.purity_power, 1.0, 64.0);
   o.guidance.hidden = g.integer("hidden", o.guidance.hidden, 1, 4096);
   o.guidance.lr = g.real("lr", o.guidance.lr, 1e-8, 1.0);
   o.guidance.split_lr = g.real("split_lr", o.guidance.split_lr, 1e-8, 10.0);
@@ -76,6 +77,11 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   o.guidance.split_test = g.enum_choice(
       "split_test", o.guidance.split_test,
       {{"divergence", modules::SplitTest::divergence}, {"held_out", modules::SplitTest::held_out}});
+  o.guidance.context_dropout = g.real("context_dropout", o.guidance.context_dropout, 0.0, 0.95);
+  if (o.guidance.context_dropout > 0 && o.guidance.split_test != modules::SplitTest::held_out)
+    throw ConfigError(g.key_path("context_dropout") +
+                      ": needs guidance.split_test \"held_out\" (the random contexts are "
+                      "tested against the real rewards and returns)");
 
   auto w = c.section("world_model");
   auto& m = o.world_model;

@@ -82,6 +82,8 @@ struct GuidanceConfig {
   double scale = 10.0;
   GuidanceStep step = GuidanceStep::first_order;
   double beta = 1e-2;  // bottleneck on sum_f w_x[f]
+  // The purity term weighs feature f by (w_y[f] + w_z[f])^purity_power (1: the paper's).
+  double purity_power = 1.0;
   int64_t hidden = 128;
   double lr = 1e-3;          // predictors
   double split_lr = 1e-2;    // split logits
@@ -89,6 +91,9 @@ struct GuidanceConfig {
   // divergence (the design's) or held_out: the predictors train on the replay slots of
   // even index, the split is tested on the odd ones against the real targets.
   modules::SplitTest split_test = modules::SplitTest::divergence;
+  // With held_out: each feature drops to its mean with this probability, independently,
+  // in R's and V's training inputs and in the z test's context (0: never).
+  double context_dropout = 0.0;
 };
 
 struct WorldModelConfig {

@@ -57,9 +57,18 @@ torch::Tensor Purifier::context(const torch::Tensor& prev_action_one_hot,
 }
 
 torch::Tensor Purifier::purify(const torch::Tensor& x0, const torch::Tensor& context,
-                               const modules::BatchNoise& noise, int64_t /*purify_from*/,
-                               double /*scale*/, bool /*exact*/) {
+                               const modules::BatchNoise& noise,
+                               const PurifySettings& /*settings*/) {
   return purify(x0, context, noise);
+}
+
+PurifySettings Purifier::settings() const {
+  PurifySettings s;
+  s.purify_from = options_.diffusion.purify_from;
+  s.scale = guidance_scale();
+  s.exact = exact_guidance();
+  s.purity_power = purity_power();
+  return s;
 }
 
 MetricRow Purifier::train_step(const torch::Tensor& /*x0*/, const torch::Tensor& /*context*/,
@@ -136,37 +145,36 @@ DiffusionPurifier::DiffusionPurifier(const ModelBasedOptions& options, PurifierS
       denoiser_->parameters(), torch::optim::AdamOptions(options.diffusion.lr));
 }
 
-torch::Tensor DiffusionPurifier::noise_weight(int64_t rows) const {
+torch::Tensor DiffusionPurifier::noise_weight(int64_t rows, double /*power*/) const {
   return torch::zeros({rows * shape_.n_agents, shape_.obs_dim});
 }
 
 torch::Tensor DiffusionPurifier::purify(const torch::Tensor& x0, const torch::Tensor& context,
                                         const modules::BatchNoise& noise) {
-  return purify(x0, context, noise, options_.diffusion.purify_from, guidance_scale(),
-                exact_guidance());
+  return purify(x0, context, noise, settings());
 }
 
 torch::Tensor DiffusionPurifier::purify(const torch::Tensor& x0, const torch::Tensor& context,
-                                        const modules::BatchNoise& noise, int64_t purify_from,
-                                        double scale, bool exact) {
+                                        const modules::BatchNoise& noise,
+                                        const PurifySettings& settings) {
   torch::NoGradGuard no_grad;
   const int64_t r = x0.size(0), n = x0.size(1), o = x0.size(2);
   auto rows = x0.reshape({r * n, o});
   auto ctx = context.reshape({r * n, context.size(2)});
-  auto nw = noise_weight(r);
+  auto nw = noise_weight(r, settings.purity_power);
   const modules::BatchNoise agent_rows = noise.per_row(n);
   auto eps = agent_rows.randn(rows.sizes().vec());
-  auto start = torch::full({r * n}, purify_from, torch::kInt64);
+  auto start = torch::full({r * n}, settings.purify_from, torch::kInt64);
   auto x = schedule_.q_sample(rows, start, eps);
   modules::GuidedSamplingOptions g;
-  g.scale = scale;
-  g.exact = exact;
+  g.scale = settings.scale;
+  g.exact = settings.exact;
   g.ddim = options_.diffusion.sampler == DiffusionSampler::ddim;
   g.ddim_steps = options_.diffusion.ddim_steps;
   auto eps_fn = [&](const torch::Tensor& xd, int64_t d) {
     return denoiser_->forward(xd, torch::full({xd.size(0)}, d, torch::kInt64), ctx);
   };
-  x = modules::guided_reverse(schedule_, eps_fn, x, purify_from, nw, g, agent_rows);
+  x = modules::guided_reverse(schedule_, eps_fn, x, settings.purify_from, nw, g, agent_rows);
   return x.view({r, n, o});
 }
 
@@ -216,8 +224,12 @@ GuidedDiffusionPurifier::GuidedDiffusionPurifier(const ModelBasedOptions& option
       guidance_->split_parameters(), torch::optim::AdamOptions(options.guidance.split_lr));
 }
 
-torch::Tensor GuidedDiffusionPurifier::noise_weight(int64_t rows) const {
-  return guidance_->noise_weight().detach().repeat({rows, 1});
+torch::Tensor GuidedDiffusionPurifier::noise_weight(int64_t rows, double power) const {
+  auto nw = guidance_->noise_weight().detach();
+  // p > 1 spares what the split is unsure of (w_x near 1/2) and still suppresses what it
+  // has moved out of x; p = 1 (the paper's purity) leaves the weights untouched.
+  if (power != 1.0) nw = nw.pow(power);
+  return nw.repeat({rows, 1});
 }
 
 MetricRow GuidedDiffusionPurifier::train_step(const torch::Tensor& x0, const torch::Tensor& context,

@@ -50,6 +50,15 @@ struct PurifierShape {
   std::vector<int64_t> agent_type;  // per agent (pooling of statistics and split weights)
 };
 
+// How the reverse process runs: the noise step it starts from, the guidance scale and step
+// rule, and the power p on the purity weights (w_y + w_z)^p.
+struct PurifySettings {
+  int64_t purify_from = 5;
+  double scale = 0.0;
+  bool exact = false;
+  double purity_power = 1.0;
+};
+
 // The interface of every purifier kind; make_purifier() builds the one the options name.
 class Purifier {
  public:
@@ -63,13 +72,15 @@ class Purifier {
   // x0 [R, N, O] normalised -> purified [R, N, O] (no gradients).
   virtual torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
                                const modules::BatchNoise& noise) = 0;
-  // The same with an explicit starting noise step, guidance scale and step rule
-  // (inspect-filter sweeps); kinds without diffusion ignore them.
+  // The same with explicit settings (inspect-filter sweeps); kinds without diffusion
+  // ignore them.
   virtual torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
-                               const modules::BatchNoise& noise, int64_t purify_from, double scale,
-                               bool exact);
+                               const modules::BatchNoise& noise, const PurifySettings& settings);
+  // The settings purify() runs with: the options' own.
+  PurifySettings settings() const;
   virtual double guidance_scale() const { return 0.0; }
   virtual bool exact_guidance() const { return false; }
+  virtual double purity_power() const { return 1.0; }
   // One step of the kind's own losses on rows x0 [R, N, O] (none for identity), in the
   // world-model update counted `update` from 0 (schedules count from it).
   virtual MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
@@ -130,8 +141,7 @@ class DiffusionPurifier : public Purifier {
   torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
                        const modules::BatchNoise& noise) override;
   torch::Tensor purify(const torch::Tensor& x0, const torch::Tensor& context,
-                       const modules::BatchNoise& noise, int64_t purify_from, double scale,
-                       bool exact) override;
+                       const modules::BatchNoise& noise, const PurifySettings& settings) override;
   MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
                        const modules::GuidanceBatch& guidance, const modules::BatchNoise& noise,
                        int64_t update) override;
@@ -141,8 +151,8 @@ class DiffusionPurifier : public Purifier {
 
  protected:
   // Per-feature weights of the guidance's purity term for `rows` rows of N agents,
-  // [rows * N, O] (zeros: unguided).
-  virtual torch::Tensor noise_weight(int64_t rows) const;
+  // [rows * N, O], raised to `power` (zeros: unguided).
+  virtual torch::Tensor noise_weight(int64_t rows, double power) const;
 
   modules::DiffusionSchedule schedule_;
   modules::UNetMlpDenoiser denoiser_{nullptr};
@@ -157,6 +167,7 @@ class GuidedDiffusionPurifier final : public DiffusionPurifier {
   GuidedDiffusionPurifier(const ModelBasedOptions& options, PurifierShape shape);
   double guidance_scale() const override { return options_.guidance.scale; }
   bool exact_guidance() const override { return options_.guidance.step == GuidanceStep::exact; }
+  double purity_power() const override { return options_.guidance.purity_power; }
   MetricRow train_step(const torch::Tensor& x0, const torch::Tensor& context,
                        const modules::GuidanceBatch& guidance, const modules::BatchNoise& noise,
                        int64_t update) override;
@@ -166,7 +177,7 @@ class GuidedDiffusionPurifier final : public DiffusionPurifier {
   std::vector<std::pair<std::string, torch::optim::Optimizer*>> optimizers() override;
 
  private:
-  torch::Tensor noise_weight(int64_t rows) const override;
+  torch::Tensor noise_weight(int64_t rows, double power) const override;
 
   modules::GuidanceModel guidance_{nullptr};
   std::unique_ptr<torch::optim::Adam> predictor_optimizer_, split_optimizer_;
