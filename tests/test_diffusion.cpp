@@ -162,25 +162,21 @@ TEST_CASE("guided sampling pulls a noise feature to its mean and keeps a task fe
     }
 }
 
-TEST_CASE("the held-out split test trains the predictors on one half, tests on the other",
-          "[modules][guidance]") {
-  // Split logits of 50 for x: w_x = 1 in float, so dropping a part keeps the observation
-  // whole and the split loss is the predictors' own error (held-out) or zero (divergence).
-  auto make = [](modules::SplitTest test) {
-    torch::manual_seed(5);
-    modules::GuidanceModelOptions o;
-    o.n_agents = 2;
-    o.obs_dim = 3;
-    o.n_actions = 2;
-    o.hidden = 8;
-    o.split_test = test;
-    modules::GuidanceModel model(o);
-    torch::NoGradGuard no_grad;
-    model->split_parameters()[0].select(2, 0).fill_(50.0);
-    return model;
-  };
-  auto divergence = make(modules::SplitTest::divergence);
-  auto held_out = make(modules::SplitTest::held_out);
+namespace {
+// A guidance model of 2 agents, 3 features and 2 actions (weights from seed 5), and a
+// batch of 6 random rows (seed 6): 5 real, 2 of them held out.
+modules::GuidanceModel small_guidance_model(modules::SplitTest test) {
+  torch::manual_seed(5);
+  modules::GuidanceModelOptions o;
+  o.n_agents = 2;
+  o.obs_dim = 3;
+  o.n_actions = 2;
+  o.hidden = 8;
+  o.split_test = test;
+  return modules::GuidanceModel(o);
+}
+
+modules::GuidanceBatch small_guidance_batch() {
   torch::manual_seed(6);
   modules::GuidanceBatch b;
   b.obs = torch::randn({6, 2, 3});
@@ -190,6 +186,23 @@ TEST_CASE("the held-out split test trains the predictors on one half, tests on t
   b.value_target = torch::randn({6});
   b.mask = torch::tensor({1.f, 1.f, 1.f, 1.f, 0.f, 1.f});
   b.held_out = torch::tensor({0.f, 1.f, 0.f, 1.f, 1.f, 0.f});
+  return b;
+}
+}  // namespace
+
+TEST_CASE("the held-out split test trains the predictors on one half, tests on the other",
+          "[modules][guidance]") {
+  // Split logits of 50 for x: w_x = 1 in float, so dropping a part keeps the observation
+  // whole and the split loss is the predictors' own error (held-out) or zero (divergence).
+  auto make = [](modules::SplitTest test) {
+    modules::GuidanceModel model = small_guidance_model(test);
+    torch::NoGradGuard no_grad;
+    model->split_parameters()[0].select(2, 0).fill_(50.0);
+    return model;
+  };
+  auto divergence = make(modules::SplitTest::divergence);
+  auto held_out = make(modules::SplitTest::held_out);
+  modules::GuidanceBatch b = small_guidance_batch();
   const double bottleneck = 1e-2 * 2 * 3;  // beta * sum_f w_x over both agents
 
   auto on_rows = [&](const torch::Tensor& rows) {
@@ -218,23 +231,8 @@ TEST_CASE("the held-out split test trains the predictors on one half, tests on t
 
 TEST_CASE("random contexts: R and V see the kept features, T the whole observation",
           "[modules][guidance]") {
-  torch::manual_seed(5);
-  modules::GuidanceModelOptions o;
-  o.n_agents = 2;
-  o.obs_dim = 3;
-  o.n_actions = 2;
-  o.hidden = 8;
-  o.split_test = modules::SplitTest::held_out;
-  modules::GuidanceModel model(o);
-  torch::manual_seed(6);
-  modules::GuidanceBatch b;
-  b.obs = torch::randn({6, 2, 3});
-  b.next_obs = torch::randn({6, 2, 3});
-  b.joint_action = torch::one_hot(torch::randint(0, 2, {6, 2}), 2).flatten(1).to(torch::kFloat32);
-  b.reward = torch::randn({6});
-  b.value_target = torch::randn({6});
-  b.mask = torch::tensor({1.f, 1.f, 1.f, 1.f, 0.f, 1.f});
-  b.held_out = torch::tensor({0.f, 1.f, 0.f, 1.f, 1.f, 0.f});
+  modules::GuidanceModel model = small_guidance_model(modules::SplitTest::held_out);
+  const modules::GuidanceBatch b = small_guidance_batch();
   const auto plain = model->losses(b);
 
   // Keeping every feature is the plain test, to the bit.
@@ -261,9 +259,7 @@ TEST_CASE("random contexts: R and V see the kept features, T the whole observati
   CHECK(r.bottleneck == plain.bottleneck);
 
   // The random contexts are tested against the real targets only.
-  auto divergence_options = o;
-  divergence_options.split_test = modules::SplitTest::divergence;
-  modules::GuidanceModel divergence(divergence_options);
+  modules::GuidanceModel divergence = small_guidance_model(modules::SplitTest::divergence);
   REQUIRE_THROWS_WITH(divergence->losses(random), Catch::Contains("need the held-out split test"));
   auto config = [](const char* split_test) {
     return nlohmann::json{
