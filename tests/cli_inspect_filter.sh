@@ -9,7 +9,8 @@ rm -rf "$dir" && mkdir -p "$dir"
 fail() { echo "FAILED: $*" >&2; exit 1; }
 
 "$utopia" run "$experiments/quickstart.json" --out "$dir/utopia" --set train.episodes=10 \
-  --set checkpoint.interval=50 --set checkpoint.keep=10 --set eval.interval=100000 --set eval.episodes=1 --quiet > "$dir/run.txt" 2>&1 ||
+  --set checkpoint.interval=50 --set checkpoint.keep=10 --set eval.interval=100000 \
+  --set eval.episodes=1 --quiet > "$dir/run.txt" 2>&1 ||
   fail "run exited $?: $(cat "$dir/run.txt")"
 "$utopia" inspect-filter "$dir/utopia" --purify-from 2 --purify-from 5 --scale 0 --scale 10 \
   > "$dir/text.txt" 2>&1 || fail "inspect-filter exited $?: $(cat "$dir/text.txt")"
