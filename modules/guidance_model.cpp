@@ -72,10 +72,9 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
   const auto split_rows = held_out ? in.mask * in.held_out : in.mask;
 
   // Predictors: accuracy on the full observations.
-  const bool random_context = in.predictor_keep.defined();
-  if (random_context && !held_out)
+  if ((in.predictor_keep.defined() || in.split_keep.defined()) && !held_out)
     throw std::invalid_argument("GuidanceModel: random contexts need the held-out split test");
-  const auto rv_obs = random_context ? in.obs * in.predictor_keep : in.obs;
+  const auto rv_obs = in.predictor_keep.defined() ? in.obs * in.predictor_keep : in.obs;
   auto t_full = transition(in.obs, in.joint_action);
   auto r_full = reward(rv_obs, in.joint_action);
   auto v_full = value(rv_obs);
@@ -95,7 +94,7 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
   auto y_term = masked_mean(
       (transition(keep_without_y * in.obs, in.joint_action) - t_target).pow(2).sum({1, 2}),
       split_rows);
-  auto z_obs = keep_without_z * (random_context ? in.obs * in.split_keep : in.obs);
+  auto z_obs = keep_without_z * (in.split_keep.defined() ? in.obs * in.split_keep : in.obs);
   auto z_term = masked_mean(
       (reward(z_obs, in.joint_action) - r_target).pow(2) + (value(z_obs) - v_target).pow(2),
       split_rows);

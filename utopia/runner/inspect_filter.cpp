@@ -25,15 +25,30 @@ nlohmann::json inspect_filter(algos::Algorithm& trained, const envs::EnvSpec& sp
   const auto& mo = algorithm.options();
   std::vector<int64_t> froms = o.purify_from;
   if (froms.empty()) froms.push_back(mo.diffusion.purify_from);
+  for (int64_t from : froms)
+    if (from < 1 || from > mo.diffusion.steps)
+      throw UserError("inspect-filter: --purify-from must be in 1.." +
+                      std::to_string(mo.diffusion.steps) + ", got " + std::to_string(from));
   std::vector<double> scales = o.scales;
   if (scales.empty()) scales.push_back(algorithm.purifier().guidance_scale());
   std::vector<double> powers = o.purity_powers;
   if (powers.empty()) powers.push_back(algorithm.purifier().purity_power());
   for (double power : powers)
-    if (power < 1.0 || power > 64.0)
-      throw UserError(
-          fmt::format("inspect-filter: --purity-power must be in 1..64, got {:g}", power));
+    if (power < 1.0 || power > algos::kMaxPurityPower)
+      throw UserError(fmt::format("inspect-filter: --purity-power must be in 1..{:g}, got {:g}",
+                                  algos::kMaxPurityPower, power));
   const bool exact = o.step.empty() ? algorithm.purifier().exact_guidance() : o.step == "exact";
+  std::vector<algos::PurifySettings> sweep;  // purify_from outer, then scale, power inner
+  for (int64_t from : froms)
+    for (double scale : scales)
+      for (double power : powers) {
+        algos::PurifySettings settings;
+        settings.purify_from = from;
+        settings.scale = scale;
+        settings.exact = exact;
+        settings.purity_power = power;
+        sweep.push_back(settings);
+      }
   auto gen = at::make_generator<at::CPUGeneratorImpl>(o.seed);
   auto permutation = torch::randperm(x0.size(0), gen, torch::kInt64);
   std::vector<std::string> feature_names;
@@ -42,58 +57,60 @@ nlohmann::json inspect_filter(algos::Algorithm& trained, const envs::EnvSpec& sp
                                 ? spec.obs_features[static_cast<size_t>(f)]
                                 : "f" + std::to_string(f));
 
+  // Each group's inputs resampled across rows, and the mean |change| of each of its
+  // features over rows and agents: the same for every swept setting.
+  struct Resampled {
+    torch::Tensor index, x0;
+    std::vector<double> input_change;
+  };
+  const auto per_feature = [](const torch::Tensor& change, const torch::Tensor& index) {
+    auto mean = change.index_select(2, index).abs().mean(std::vector<int64_t>{0, 1});
+    mean = mean.to(torch::kFloat64).contiguous();
+    return std::vector<double>(mean.data_ptr<double>(), mean.data_ptr<double>() + mean.numel());
+  };
+  std::vector<Resampled> resampled;
+  for (const auto& g : groups) {
+    Resampled r;
+    r.index = torch::tensor(g.features, torch::kInt64);
+    r.x0 = x0.clone();
+    r.x0.index_copy_(2, r.index, x0.index_select(0, permutation).index_select(2, r.index));
+    r.input_change = per_feature(r.x0 - x0, r.index);
+    resampled.push_back(std::move(r));
+  }
+
   nlohmann::json report;
   report["purifier"] = algos::to_string(mo.purifier);
   report["features"] = feature_names;
   for (const auto& g : groups)
     report["groups"].push_back({{"name", g.name}, {"features", g.features}});
-  for (int64_t from : froms)
-    for (double scale : scales)
-      for (double power : powers) {
-        if (from < 1 || from > mo.diffusion.steps)
-          throw UserError("inspect-filter: --purify-from must be in 1.." +
-                          std::to_string(mo.diffusion.steps) + ", got " + std::to_string(from));
-        algos::PurifySettings settings;
-        settings.purify_from = from;
-        settings.scale = scale;
-        settings.exact = exact;
-        settings.purity_power = power;
-        nlohmann::json entry = {{"purify_from", from},
-                                {"scale", scale},
-                                {"purity_power", power},
-                                {"step", exact ? "exact" : "first_order"}};
-        auto g0 = gen.clone();
-        auto base = algorithm.purifier().purify(x0, context, g0, settings);
-        for (const auto& g : groups) {
-          auto index = torch::tensor(g.features, torch::kInt64);
-          auto resampled = x0.clone();
-          resampled.index_copy_(2, index, x0.index_select(0, permutation).index_select(2, index));
-          auto g1 = gen.clone();
-          auto out = algorithm.purifier().purify(resampled, context, g1, settings);
-          // Mean |change| per feature over rows and agents, one value per feature of the group.
-          const auto per_feature = [&](const torch::Tensor& change) {
-            auto mean = change.index_select(2, index).abs().mean(std::vector<int64_t>{0, 1});
-            mean = mean.to(torch::kFloat64).contiguous();
-            return std::vector<double>(mean.data_ptr<double>(),
-                                       mean.data_ptr<double>() + mean.numel());
-          };
-          const std::vector<double> input_change = per_feature(resampled - x0);
-          const std::vector<double> output_change = per_feature(out - base);
-          double input_total = 0, output_total = 0;
-          for (size_t i = 0; i < g.features.size(); ++i) {
-            input_total += input_change[i];
-            output_total += output_change[i];
-            // The same ratio feature by feature (null for a feature the rows never vary):
-            // which of a group's features the filter keeps, e.g. one of several task features
-            // that say the same thing.
-            entry["feature_sensitivity"][feature_names[static_cast<size_t>(g.features[i])]] =
-                input_change[i] > 0 ? nlohmann::json(output_change[i] / input_change[i])
-                                    : nlohmann::json(nullptr);
-          }
-          entry["sensitivity"][g.name] = input_total > 0 ? output_total / input_total : 0.0;
-        }
-        report["sweep"].push_back(entry);
+  for (const algos::PurifySettings& settings : sweep) {
+    nlohmann::json entry = {{"purify_from", settings.purify_from},
+                            {"scale", settings.scale},
+                            {"purity_power", settings.purity_power},
+                            {"step", exact ? "exact" : "first_order"}};
+    auto g0 = gen.clone();
+    auto base = algorithm.purifier().purify(x0, context, g0, settings);
+    for (size_t k = 0; k < groups.size(); ++k) {
+      const envs::ObsFeatureGroup& g = groups[k];
+      const Resampled& r = resampled[k];
+      auto g1 = gen.clone();
+      auto out = algorithm.purifier().purify(r.x0, context, g1, settings);
+      const std::vector<double> output_change = per_feature(out - base, r.index);
+      double input_total = 0, output_total = 0;
+      for (size_t i = 0; i < g.features.size(); ++i) {
+        input_total += r.input_change[i];
+        output_total += output_change[i];
+        // The same ratio feature by feature (null for a feature the rows never vary):
+        // which of a group's features the filter keeps, e.g. one of several task features
+        // that say the same thing.
+        entry["feature_sensitivity"][feature_names[static_cast<size_t>(g.features[i])]] =
+            r.input_change[i] > 0 ? nlohmann::json(output_change[i] / r.input_change[i])
+                                  : nlohmann::json(nullptr);
       }
+      entry["sensitivity"][g.name] = input_total > 0 ? output_total / input_total : 0.0;
+    }
+    report["sweep"].push_back(entry);
+  }
   auto split = algorithm.purifier().split_weights();
   if (split.defined())
     for (int64_t f = 0; f < spec.obs_dim; ++f)

@@ -69,7 +69,7 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
       g.enum_choice("step", o.guidance.step,
                     {{"first_order", GuidanceStep::first_order}, {"exact", GuidanceStep::exact}});
   o.guidance.beta = g.real("beta", o.guidance.beta, 0.0);
-  o.guidance.purity_power = g.real("purity_power", o.guidance.purity_power, 1.0, 64.0);
+  o.guidance.purity_power = g.real("purity_power", o.guidance.purity_power, 1.0, kMaxPurityPower);
   o.guidance.hidden = g.integer("hidden", o.guidance.hidden, 1, 4096);
   o.guidance.lr = g.real("lr", o.guidance.lr, 1e-8, 1.0);
   o.guidance.split_lr = g.real("split_lr", o.guidance.split_lr, 1e-8, 10.0);

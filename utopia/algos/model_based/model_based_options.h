@@ -78,6 +78,9 @@ struct DiffusionConfig {
   int64_t batch_rows = 1024;  // observation rows per diffusion/guidance step
 };
 
+// The largest guidance.purity_power a config or an inspect-filter sweep may set.
+inline constexpr double kMaxPurityPower = 64.0;
+
 struct GuidanceConfig {
   double scale = 10.0;
   GuidanceStep step = GuidanceStep::first_order;
