@@ -57,4 +57,22 @@ std::vector<ObsFeatureGroup> obs_feature_groups(const EnvSpec& spec) {
   return groups;
 }
 
+std::vector<int64_t> obs_feature_entities(const EnvSpec& spec) {
+  std::vector<bool> is_added(static_cast<size_t>(spec.obs_dim), false);
+  for (int f : spec.noise_obs_features) is_added[static_cast<size_t>(f)] = true;
+  std::vector<std::string> entities;
+  std::vector<int64_t> out;
+  for (int64_t f = 0; f < spec.obs_dim; ++f) {
+    const auto i = static_cast<size_t>(f);
+    // '#' starts no real feature's name: the singletons cannot meet an env's entity.
+    const std::string entity = i < spec.obs_features.size() && !is_added[i]
+                                   ? spec.obs_features[i].substr(0, spec.obs_features[i].find('_'))
+                                   : "#" + std::to_string(f);
+    auto it = std::find(entities.begin(), entities.end(), entity);
+    if (it == entities.end()) it = entities.insert(entities.end(), entity);
+    out.push_back(static_cast<int64_t>(it - entities.begin()));
+  }
+  return out;
+}
+
 }  // namespace utopia::envs

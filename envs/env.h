@@ -75,6 +75,13 @@ struct ObsFeatureGroup {
 };
 std::vector<ObsFeatureGroup> obs_feature_groups(const EnvSpec& spec);
 
+// The entity each observation feature describes: an env feature's entity is its name up to
+// the first '_' ("enemy0_dist" -> "enemy0", "own_at_S1" -> "own", "move_north" -> "move",
+// "time" -> itself); a feature a wrapper added, or one without a name, is an entity of its
+// own. Returns per feature its entity's index, numbered in order of first appearance. The
+// guided split can share one decision over an entity's features (guidance.split_tying).
+std::vector<int64_t> obs_feature_entities(const EnvSpec& spec);
+
 // Builds one fresh copy of a configured env.
 using EnvMaker = std::function<std::unique_ptr<Env>()>;
 

@@ -15,7 +15,22 @@ GuidanceModelImpl::GuidanceModelImpl(GuidanceModelOptions o) : options_(o) {
     for (int64_t i = 0; i < o.n_agents; ++i) types.push_back(i);
   const int64_t n_types = *std::max_element(types.begin(), types.end()) + 1;
   agent_type_ = register_buffer("agent_type", torch::tensor(types, torch::kInt64));
-  auto logits = torch::zeros({n_types, o.obs_dim, 3});
+  int64_t ties = o.obs_dim;
+  if (!o.feature_tie.empty()) {
+    if (static_cast<int64_t>(o.feature_tie.size()) != o.obs_dim)
+      throw std::invalid_argument("GuidanceModel: feature_tie needs one entry per feature");
+    ties = *std::max_element(o.feature_tie.begin(), o.feature_tie.end()) + 1;
+    std::vector<bool> used(static_cast<size_t>(ties), false);
+    for (int64_t t : o.feature_tie) {
+      if (t < 0) throw std::invalid_argument("GuidanceModel: feature_tie has a negative index");
+      used[static_cast<size_t>(t)] = true;
+    }
+    if (std::find(used.begin(), used.end(), false) != used.end())
+      throw std::invalid_argument("GuidanceModel: feature_tie leaves a split index unused");
+    // Registered only when tied, so untied checkpoints keep their layout.
+    feature_tie_ = register_buffer("feature_tie", torch::tensor(o.feature_tie, torch::kInt64));
+  }
+  auto logits = torch::zeros({n_types, ties, 3});
   logits.select(2, 0).fill_(o.initial_x_logit);
   split_logits_ = register_parameter("split_logits", logits);
   const int64_t n = o.n_agents, joint = o.n_agents * o.n_actions;
@@ -35,7 +50,8 @@ std::vector<torch::Tensor> GuidanceModelImpl::predictor_parameters() const {
 }
 
 torch::Tensor GuidanceModelImpl::agent_weights() const {
-  return torch::softmax(split_logits_, 2).index_select(0, agent_type_);
+  auto w = torch::softmax(split_logits_, 2).index_select(0, agent_type_);
+  return feature_tie_.defined() ? w.index_select(1, feature_tie_) : w;
 }
 
 torch::Tensor GuidanceModelImpl::noise_weight() const {

@@ -44,6 +44,10 @@ struct GuidanceModelOptions {
   double initial_x_logit =
       2.0;  // w_x starts at e^2 / (e^2 + 2) = 0.79: little purification untrained
   SplitTest split_test = SplitTest::divergence;
+  // Per feature, the split decision it shares (0..ties-1, every index used): one logit
+  // triple per tie, so features that describe one entity go to x, y or z together. Empty:
+  // every feature decides alone (the design's).
+  std::vector<int64_t> feature_tie;
 };
 
 // One batch of transitions for the guidance model, all features normalised.
@@ -94,8 +98,9 @@ class GuidanceModelImpl : public torch::nn::Module {
   torch::Tensor value(const torch::Tensor& obs);
 
   GuidanceModelOptions options_;
-  torch::Tensor split_logits_;  // [types, O, 3]
+  torch::Tensor split_logits_;  // [types, ties, 3] (ties = O untied)
   torch::Tensor agent_type_;    // [N] int64
+  torch::Tensor feature_tie_;   // [O] int64, defined when tied
   Mlp transition_{nullptr}, reward_{nullptr}, value_{nullptr};
 };
 TORCH_MODULE(GuidanceModel);

@@ -273,6 +273,67 @@ TEST_CASE("random contexts: R and V see the kept features, T the whole observati
                       Catch::Contains("algo.guidance.context_dropout: needs guidance.split_test"));
 }
 
+TEST_CASE("a tied split: one decision per entity, its gradient the sum of its features'",
+          "[modules][guidance]") {
+  // Features 0 and 1 share a split, feature 2 has its own. The untied model is given the
+  // same logits feature by feature; with the same predictors (seed 5) both see the same
+  // weights, so their losses agree to the bit and the tie's gradient is the sum of its
+  // features' gradients.
+  auto tied_options = [] {
+    modules::GuidanceModelOptions o;
+    o.n_agents = 2;
+    o.obs_dim = 3;
+    o.n_actions = 2;
+    o.hidden = 8;
+    o.split_test = modules::SplitTest::held_out;
+    o.feature_tie = {0, 0, 1};
+    return o;
+  };
+  torch::manual_seed(5);
+  modules::GuidanceModel tied(tied_options());
+  modules::GuidanceModel untied = small_guidance_model(modules::SplitTest::held_out);
+  REQUIRE(tied->split_parameters()[0].sizes() == torch::IntArrayRef({2, 2, 3}));
+  REQUIRE(untied->split_parameters()[0].sizes() == torch::IntArrayRef({2, 3, 3}));
+  {
+    torch::NoGradGuard no_grad;
+    torch::manual_seed(7);
+    tied->split_parameters()[0].copy_(torch::randn({2, 2, 3}));
+    untied->split_parameters()[0].copy_(
+        tied->split_parameters()[0].index_select(1, torch::tensor({0, 0, 1})));
+  }
+  const auto w = tied->agent_weights();
+  REQUIRE(w.sizes() == torch::IntArrayRef({2, 3, 3}));
+  CHECK(torch::equal(w.select(1, 0), w.select(1, 1)));
+  CHECK(torch::equal(w, untied->agent_weights()));
+
+  const modules::GuidanceBatch b = small_guidance_batch();
+  const auto lt = tied->losses(b), lu = untied->losses(b);
+  CHECK(lt.split.item<double>() == lu.split.item<double>());
+  CHECK(lt.predictors.item<double>() == lu.predictors.item<double>());
+  lt.split.backward();
+  lu.split.backward();
+  const auto gt = tied->split_parameters()[0].grad(), gu = untied->split_parameters()[0].grad();
+  CHECK(torch::allclose(gt.select(1, 0), gu.select(1, 0) + gu.select(1, 1), 1e-5, 1e-7));
+  CHECK(torch::equal(gt.select(1, 1), gu.select(1, 2)));
+
+  auto wrong = tied_options();
+  wrong.feature_tie = {0, 0};
+  REQUIRE_THROWS_WITH(modules::GuidanceModel(wrong), Catch::Contains("one entry per feature"));
+  wrong.feature_tie = {0, 2, 2};
+  REQUIRE_THROWS_WITH(modules::GuidanceModel(wrong),
+                      Catch::Contains("leaves a split index unused"));
+  wrong.feature_tie = {0, -1, 1};
+  REQUIRE_THROWS_WITH(modules::GuidanceModel(wrong), Catch::Contains("negative index"));
+
+  auto config = [](const char* tying) {
+    return nlohmann::json{{"env", {{"name", "mmdp"}}},
+                          {"algo", {{"name", "utopia"}, {"guidance", {{"split_tying", tying}}}}}};
+  };
+  REQUIRE_NOTHROW(runner::parse_experiment(config("entity"), "x"));
+  REQUIRE_THROWS_WITH(runner::parse_experiment(config("unit"), "x"),
+                      Catch::Contains("algo.guidance.split_tying"));
+}
+
 namespace {
 struct SplitOutcome {
   double noise_x_max = 0, task_x_mean = 0;

@@ -19,6 +19,7 @@
 #include <catch2/catch.hpp>
 
 #include "env_test_util.h"
+#include "envs/env.h"
 #include "model_based_test_util.h"
 #include "modules/diffusion_schedule.h"
 #include "utopia/algos/model_based/model_based.h"
@@ -204,4 +205,31 @@ TEST_CASE("inspect-filter refuses what it cannot inspect", "[runner][inspect_fil
   below_one.purity_powers = {0.5};
   REQUIRE_THROWS_WITH(runner::inspect_filter(run.learner, spec, below_one),
                       Catch::Contains("--purity-power must be in 1..64, got 0.5"));
+}
+
+TEST_CASE("guidance.split_tying entity: the learner's split has one decision per entity",
+          "[runner][inspect_filter][guidance]") {
+  // Noisy mmdp's entities: own_at_*, mate_at_*, time, distractor0, distractor1.
+  algos::ModelBasedOptions o = small_options(algos::PurifierKind::guided_diffusion);
+  o.guidance.split_tying = algos::SplitTying::entity;
+  torch::manual_seed(5);
+  FilledLearner run(o);
+  const envs::EnvSpec& spec = run.runner.spec();
+  const std::vector<int64_t> entity = envs::obs_feature_entities(spec);
+  auto logits = run.module("guidance").named_parameters()["split_logits"];
+  REQUIRE(logits.size(1) == 5);
+  {
+    torch::NoGradGuard no_grad;
+    logits.copy_(torch::randn(logits.sizes()));
+  }
+  const torch::Tensor w = run.learner.purifier().split_weights();  // [N, O, 3]
+  REQUIRE(w.size(1) == spec.obs_dim);
+  // Every feature has the weights of its entity's first feature.
+  std::vector<int64_t> first_of_entity(static_cast<size_t>(spec.obs_dim), -1);
+  for (int64_t f = 0; f < spec.obs_dim; ++f) {
+    int64_t& first = first_of_entity[static_cast<size_t>(entity[static_cast<size_t>(f)])];
+    if (first < 0) first = f;
+    CHECK(torch::equal(w.select(1, f), w.select(1, first)));
+  }
+  CHECK_FALSE(torch::equal(w.select(1, 0), w.select(1, spec.obs_dim - 1)));
 }

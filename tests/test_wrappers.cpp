@@ -124,6 +124,28 @@ TEST_CASE("feature groups: the task's features, then one group per wrapper's fea
   REQUIRE(envs::obs_feature_groups(test::make(R"({"name": "mmdp"})")->spec()).size() == 1);
 }
 
+TEST_CASE("obs_feature_entities: one index per entity, by the features' names",
+          "[envs][wrappers]") {
+  // smacsim 3m: 4 move features, 3 enemies and 2 allies of 5 features each, own health,
+  // then 2 AR(1) and 1 controlled distractor, each an entity of its own.
+  auto env = test::make(R"({"name": "smacsim", "map": "3m", "wrappers": [
+                            {"name": "distractors", "k": 2},
+                            {"name": "controlled_distractors", "k": 1}]})");
+  std::vector<int64_t> expected = {0, 0, 0, 0};
+  for (int64_t unit = 1; unit <= 5; ++unit)
+    for (int k = 0; k < 5; ++k) expected.push_back(unit);
+  for (int64_t e : {6, 7, 8, 9}) expected.push_back(e);
+  REQUIRE(envs::obs_feature_entities(env->spec()) == expected);
+  // mmdp's names (own_at_S1 is own's, not an entity of its own); a feature a wrapper added
+  // and one without a name are entities of their own, whatever their names.
+  envs::EnvSpec spec;
+  spec.obs_dim = 8;
+  spec.obs_features = {"own_at_I",   "own_at_S1", "mate_at_S1", "time",
+                       "enemy12_dx", "own_noise", "own_noise"};
+  spec.noise_obs_features = {5, 6};
+  REQUIRE(envs::obs_feature_entities(spec) == std::vector<int64_t>{0, 0, 1, 2, 3, 4, 5, 6});
+}
+
 TEST_CASE("innermost: the env under every wrapper, stepped by the wrapped one",
           "[envs][wrappers]") {
   auto env = test::make(R"({"name": "smacsim", "map": "3m", "wrappers": [

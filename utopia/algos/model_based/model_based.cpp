@@ -76,6 +76,7 @@ ModelBased::ModelBased(const envs::EnvSpec& spec, ModelBasedOptions options, uin
   ps.n_actions = n_actions_;
   ps.global_context_dim = options_.diffusion.condition_on_global ? wc.deter : 0;
   ps.agent_type = agent_types(spec);
+  ps.feature_entity = envs::obs_feature_entities(spec);
   purifier_ = make_purifier(options_, ps);
   world_model_ = WorldModel(wc, WorldModelShape{n_agents_, obs_dim_, n_actions_,
                                                 options_.purifier == PurifierKind::shared_encoder});

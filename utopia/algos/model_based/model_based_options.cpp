@@ -77,6 +77,9 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   o.guidance.split_test = g.enum_choice(
       "split_test", o.guidance.split_test,
       {{"divergence", modules::SplitTest::divergence}, {"held_out", modules::SplitTest::held_out}});
+  o.guidance.split_tying =
+      g.enum_choice("split_tying", o.guidance.split_tying,
+                    {{"feature", SplitTying::feature}, {"entity", SplitTying::entity}});
   o.guidance.context_dropout = g.real("context_dropout", o.guidance.context_dropout, 0.0, 0.95);
   if (o.guidance.context_dropout > 0 && o.guidance.split_test != modules::SplitTest::held_out)
     throw ConfigError(g.key_path("context_dropout") +

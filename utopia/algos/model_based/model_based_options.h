@@ -81,6 +81,8 @@ struct DiffusionConfig {
 // The largest guidance.purity_power a config or an inspect-filter sweep may set.
 inline constexpr double kMaxPurityPower = 64.0;
 
+enum class SplitTying { feature, entity };
+
 struct GuidanceConfig {
   double scale = 10.0;
   GuidanceStep step = GuidanceStep::first_order;
@@ -97,6 +99,11 @@ struct GuidanceConfig {
   // With held_out: each feature drops to its mean with this probability, independently,
   // in R's and V's training inputs and in the z test's context (0: never).
   double context_dropout = 0.0;
+  // feature: every feature has its own split (the design's); entity: the features that
+  // describe one entity (envs::obs_feature_entities, e.g. enemy0's dist, dx, dy, health)
+  // share one, so the bottleneck cannot keep one of several redundant features and drop
+  // the rest.
+  SplitTying split_tying = SplitTying::feature;
 };
 
 struct WorldModelConfig {

@@ -217,6 +217,7 @@ GuidedDiffusionPurifier::GuidedDiffusionPurifier(const ModelBasedOptions& option
   g.hidden = options.guidance.hidden;
   g.beta = options.guidance.beta;
   g.split_test = options.guidance.split_test;
+  if (options.guidance.split_tying == SplitTying::entity) g.feature_tie = shape_.feature_entity;
   guidance_ = modules::GuidanceModel(g);
   predictor_optimizer_ = std::make_unique<torch::optim::Adam>(
       guidance_->predictor_parameters(), torch::optim::AdamOptions(options.guidance.lr));

@@ -48,6 +48,7 @@ struct PurifierShape {
   int64_t n_agents = 0, obs_dim = 0, n_actions = 0;
   int64_t global_context_dim = 0;   // the RSSM state h appended to the context (0: none)
   std::vector<int64_t> agent_type;  // per agent (pooling of statistics and split weights)
+  std::vector<int64_t> feature_entity;  // per feature (guidance.split_tying entity)
 };
 
 // How the reverse process runs: the noise step it starts from, the guidance scale and step
