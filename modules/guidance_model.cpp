@@ -19,12 +19,11 @@ GuidanceModelImpl::GuidanceModelImpl(GuidanceModelOptions o) : options_(o) {
   if (!o.feature_tie.empty()) {
     if (static_cast<int64_t>(o.feature_tie.size()) != o.obs_dim)
       throw std::invalid_argument("GuidanceModel: feature_tie needs one entry per feature");
+    if (*std::min_element(o.feature_tie.begin(), o.feature_tie.end()) < 0)
+      throw std::invalid_argument("GuidanceModel: feature_tie has a negative index");
     ties = *std::max_element(o.feature_tie.begin(), o.feature_tie.end()) + 1;
     std::vector<bool> used(static_cast<size_t>(ties), false);
-    for (int64_t t : o.feature_tie) {
-      if (t < 0) throw std::invalid_argument("GuidanceModel: feature_tie has a negative index");
-      used[static_cast<size_t>(t)] = true;
-    }
+    for (int64_t t : o.feature_tie) used[static_cast<size_t>(t)] = true;
     if (std::find(used.begin(), used.end(), false) != used.end())
       throw std::invalid_argument("GuidanceModel: feature_tie leaves a split index unused");
     // Registered only when tied, so untied checkpoints keep their layout.

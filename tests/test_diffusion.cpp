@@ -322,7 +322,7 @@ TEST_CASE("a tied split: one decision per entity, its gradient the sum of its fe
   wrong.feature_tie = {0, 2, 2};
   REQUIRE_THROWS_WITH(modules::GuidanceModel(wrong),
                       Catch::Contains("leaves a split index unused"));
-  wrong.feature_tie = {0, -1, 1};
+  wrong.feature_tie = {-5, -5, -5};
   REQUIRE_THROWS_WITH(modules::GuidanceModel(wrong), Catch::Contains("negative index"));
 
   auto config = [](const char* tying) {
