@@ -287,22 +287,30 @@ TEST_CASE("UTOPIA on 2 ranks takes the steps one process takes on the same globa
 // The update on real episodes in data parallel: each rank acts in its own envs and
 // trains on the episodes it collected, the gradients averaged. Without the average each
 // rank's actor would follow its own episodes and the ranks would differ.
+// With a KL target the ranks stop the update at the same step: the KL they test is over
+// both ranks' samples.
 TEST_CASE("UTOPIA's update on real episodes on 2 ranks: own episodes, one step for both",
           "[distributed][real_episodes]") {
-  auto x = runner::parse_experiment(
-      {{"env", {{"name", "mmdp"}, {"wrappers", {{{"name", "distractors"}, {"k", 2}}}}}},
-       {"algo",
-        {{"name", "utopia"},
-         {"prefill_steps", 0},
-         {"model_updates_per_step", 0.0},
-         {"behaviour_updates_per_step", 0.0},
-         {"world_model",
-          {{"deter", 16}, {"hidden", 16}, {"embed", 16}, {"groups", 4}, {"classes", 4}}},
-         {"diffusion", {{"width", 16}}},
-         {"guidance", {{"hidden", 16}}},
-         {"behaviour",
-          {{"hidden", 16}, {"real_episodes", 2}, {"real_epochs", 2}, {"real_mini_batch", 2}}}}}},
-      "utopia_real");
+  const bool target = GENERATE(false, true);
+  nlohmann::json config = {
+      {"env", {{"name", "mmdp"}, {"wrappers", {{{"name", "distractors"}, {"k", 2}}}}}},
+      {"algo",
+       {{"name", "utopia"},
+        {"prefill_steps", 0},
+        {"model_updates_per_step", 0.0},
+        {"behaviour_updates_per_step", 0.0},
+        {"world_model",
+         {{"deter", 16}, {"hidden", 16}, {"embed", 16}, {"groups", 4}, {"classes", 4}}},
+        {"diffusion", {{"width", 16}}},
+        {"guidance", {{"hidden", 16}}},
+        {"behaviour",
+         {{"hidden", 16}, {"real_episodes", 2}, {"real_epochs", 2}, {"real_mini_batch", 2}}}}}};
+  if (target) {
+    config["algo"]["behaviour"]["real_epochs"] = 20;
+    config["algo"]["behaviour"]["real_ratio"] = "proximal";
+    config["algo"]["behaviour"]["real_target_kl"] = 1e-3;
+  }
+  auto x = runner::parse_experiment(config, "utopia_real");
   const auto spec = x.make_env()->spec();
   std::vector<std::unique_ptr<algos::Algorithm>> ranks;
   for (int r = 0; r < 2; ++r) {
@@ -310,7 +318,7 @@ TEST_CASE("UTOPIA's update on real episodes on 2 ranks: own episodes, one step f
     ranks.push_back(x.make_algorithm(spec, 7 + static_cast<uint64_t>(r)));
   }
   const auto initial = ranks[0]->parameter_snapshot();
-  std::vector<std::vector<double>> episodes(2);
+  std::vector<std::vector<double>> episodes(2), gradient_steps(2);
   std::vector<std::vector<float>> observed(2);
   on_ranks(2, [&](Group& group) {
     const int r = group.rank();
@@ -325,14 +333,25 @@ TEST_CASE("UTOPIA's update on real episodes on 2 ranks: own episodes, one step f
       auto& seen = observed[static_cast<size_t>(r)];
       seen.insert(seen.end(), collected.obs.begin(), collected.obs.end());
       for (const MetricRow& row : algorithm.train(steps, 0))
-        if (row.count("real/episodes"))
+        if (row.count("real/episodes")) {
           episodes[static_cast<size_t>(r)].push_back(row.at("real/episodes"));
+          if (target)
+            gradient_steps[static_cast<size_t>(r)].push_back(row.at("real/gradient_steps"));
+        }
     }
   });
   // One update per batch on each rank, on its own 2 episodes.
   REQUIRE(episodes[0] == std::vector<double>{2, 2});
   REQUIRE(episodes[1] == std::vector<double>{2, 2});
   REQUIRE(observed[0] != observed[1]);  // the ranks trained on different episodes
+  if (target) {
+    // The target stopped both updates short of their 40 steps, on both ranks alike.
+    REQUIRE(gradient_steps[0] == gradient_steps[1]);
+    for (double steps : gradient_steps[0]) {
+      REQUIRE(steps >= 1);
+      REQUIRE(steps < 40);
+    }
+  }
   const auto a = ranks[0]->parameter_snapshot(), b = ranks[1]->parameter_snapshot();
   REQUIRE(a != initial);
   REQUIRE(a == b);  // the ranks agree to the bit

@@ -171,6 +171,103 @@ TEST_CASE("the linear schedules (entropy, learning rate) on hand values", "[algo
   REQUIRE(algos::linear_schedule(1e-3, 0.0, 900, 800) == 0.0);
 }
 
+TEST_CASE("PPO's target_kl stops the update before the step that would pass it", "[algos][ppo]") {
+  // A fixed batch of 12 one-agent steps, old log-probabilities those of the starting
+  // policy (the first step's KL is exactly 0), a large learning rate so the KL grows.
+  torch::manual_seed(3);
+  auto make = [](int64_t out, double gain) {
+    return modules::PolicyNet(
+        modules::PolicyNetOptions(4, out).hidden(8).recurrent(false).output_gain(gain));
+  };
+  algos::PpoData d;
+  d.actor_inputs = torch::randn({12, 1, 4});
+  d.unavailable = torch::zeros({12, 1, 3}, torch::kBool);
+  d.actions = torch::randint(0, 3, {12, 1}, torch::kInt64);
+  d.advantages = torch::randn({12, 1});
+  d.policy_mask = torch::ones({12, 1});
+  d.critic_inputs = d.actor_inputs;
+  d.returns = torch::randn({12, 1});
+  d.value_mask = d.policy_mask;
+  auto actor0 = make(3, 1.0), critic0 = make(1, 1.0);
+  {
+    torch::NoGradGuard no_grad;
+    d.old_log_probs =
+        algos::masked_log_softmax(std::get<0>(actor0->forward(d.actor_inputs, {})), d.unavailable)
+            .gather(-1, d.actions.unsqueeze(-1))
+            .squeeze(-1);
+    d.old_values = std::get<0>(critic0->forward(d.critic_inputs, {})).squeeze(-1);
+  }
+  algos::PpoUpdateOptions o;
+  o.epochs = 20;
+  o.step.entropy_coef = 0;
+  auto whole_batch = [](int64_t) { return std::vector<torch::Tensor>{torch::arange(12)}; };
+  struct Run {
+    modules::PolicyNet actor, critic;
+    MetricRow metrics;
+  };
+  auto run = [&](double target_kl) {
+    Run r{make(3, 1.0), make(1, 1.0), {}};
+    torch::optim::Adam actor_opt(r.actor->parameters(), torch::optim::AdamOptions(0.05));
+    torch::optim::Adam critic_opt(r.critic->parameters(), torch::optim::AdamOptions(0.05));
+    {
+      torch::NoGradGuard no_grad;
+      for (auto& [a, b] : {std::pair{r.actor, actor0}, std::pair{r.critic, critic0}})
+        for (size_t i = 0; i < a->parameters().size(); ++i)
+          a->parameters()[i].copy_(b->parameters()[i]);
+    }
+    o.target_kl = target_kl;
+    r.metrics = algos::ppo_update(d, r.actor, actor_opt, r.critic, critic_opt, o, whole_batch);
+    return r;
+  };
+  // The reference: every epoch runs; record the KL each step started from.
+  Run full = run(0);
+  REQUIRE(full.metrics.count("losses/gradient_steps") == 0);
+  std::vector<double> kl_before;
+  {
+    Run ref{make(3, 1.0), make(1, 1.0), {}};
+    torch::optim::Adam actor_opt(ref.actor->parameters(), torch::optim::AdamOptions(0.05));
+    torch::optim::Adam critic_opt(ref.critic->parameters(), torch::optim::AdamOptions(0.05));
+    {
+      torch::NoGradGuard no_grad;
+      for (auto& [a, b] : {std::pair{ref.actor, actor0}, std::pair{ref.critic, critic0}})
+        for (size_t i = 0; i < a->parameters().size(); ++i)
+          a->parameters()[i].copy_(b->parameters()[i]);
+    }
+    for (int64_t step = 0; step < o.epochs; ++step) {
+      o.target_kl = 0;
+      o.epochs = 1;
+      kl_before.push_back(algos::ppo_update(d, ref.actor, actor_opt, ref.critic, critic_opt, o,
+                                            whole_batch)["losses/approx_kl"]);
+      o.epochs = 20;
+    }
+  }
+  REQUIRE(kl_before[0] == 0.0);
+  // A target between the KLs before steps 4 and 5 (a rising run of them there): four steps.
+  REQUIRE(kl_before[3] < kl_before[4]);
+  const double target = 0.5 * (kl_before[3] + kl_before[4]);
+  for (int64_t k = 0; k < 4; ++k) REQUIRE(kl_before[k] <= target);
+  Run stopped = run(target);
+  REQUIRE(stopped.metrics.at("losses/gradient_steps") == 4.0);
+  // Its networks are those of four plain steps: the reference's after its fourth.
+  Run four = [&] {
+    o.epochs = 4;
+    Run r = run(0);
+    o.epochs = 20;
+    return r;
+  }();
+  for (size_t i = 0; i < stopped.actor->parameters().size(); ++i)
+    REQUIRE(torch::equal(stopped.actor->parameters()[i], four.actor->parameters()[i]));
+  for (size_t i = 0; i < stopped.critic->parameters().size(); ++i)
+    REQUIRE(torch::equal(stopped.critic->parameters()[i], four.critic->parameters()[i]));
+  REQUIRE(stopped.metrics.at("losses/approx_kl") ==
+          Approx((kl_before[0] + kl_before[1] + kl_before[2] + kl_before[3]) / 4));
+  // A target the KL never reaches changes nothing but the extra column.
+  Run loose = run(1e9);
+  REQUIRE(loose.metrics.at("losses/gradient_steps") == 20.0);
+  for (size_t i = 0; i < loose.actor->parameters().size(); ++i)
+    REQUIRE(torch::equal(loose.actor->parameters()[i], full.actor->parameters()[i]));
+}
+
 TEST_CASE("MAPPO's agent-specific critic sees the state and the agent's observation",
           "[algos][mappo]") {
   auto config = test::small_qmix_config(200, 1);

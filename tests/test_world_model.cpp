@@ -290,9 +290,12 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
       config["algo"]["behaviour"]["entropy_decay_env_steps"] = 300;
       config["algo"]["behaviour"]["actor_input"] = "decoded";
     }
-    if (real) {  // the update on real episodes every 3 (some pending at the stop)
+    if (real) {  // the update on real episodes every 3 (some pending at the stop), which
+                 // a KL target can stop early
       config["algo"]["behaviour"]["real_episodes"] = 3;
-      config["algo"]["behaviour"]["real_epochs"] = 2;
+      config["algo"]["behaviour"]["real_epochs"] = 4;
+      config["algo"]["behaviour"]["real_ratio"] = "proximal";
+      config["algo"]["behaviour"]["real_target_kl"] = 1e-9;
     }
     if (average) {  // greedy evaluation with the moving average, which the checkpoint holds
       config["algo"]["behaviour"]["greedy_weights"] = "average";
@@ -301,9 +304,16 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
     auto x = runner::parse_experiment(config, "utopia_resume");
     auto c = test::compare_resume(x, "utopia_resume", 200);
     if (real) {
-      int64_t log_points = 0;  // of the 4, those past the prefill
-      for (const auto& row : c.full_rows) log_points += row.count("real/policy_loss");
+      int64_t log_points = 0;   // of the 4, those past the prefill
+      double fewest_steps = 4;  // mean real-update steps of a log point
+      for (const auto& row : c.full_rows) {
+        log_points += row.count("real/policy_loss");
+        const double steps = row.at("real/gradient_steps");
+        if (!std::isnan(steps)) fewest_steps = std::min(fewest_steps, steps);
+        REQUIRE((std::isnan(steps) || steps >= 1));
+      }
       REQUIRE(log_points >= 3);
+      REQUIRE(fewest_steps < 4);  // the target stopped updates
     }
     REQUIRE(c.full_finished);
     REQUIRE(c.stopped_early);

@@ -575,6 +575,7 @@ MetricRow ModelBased::real_update() {
   };
   PpoUpdateOptions update_options;
   update_options.epochs = b.real_epochs;
+  update_options.target_kl = b.real_target_kl;
   update_options.loss = ppo_loss_options(b.ppo);
   update_options.step = ppo_step_options(b.ppo, last_env_steps_);
   update_options.step.group = group_;
@@ -701,6 +702,8 @@ std::vector<std::string> ModelBased::metric_names() const {
           "real/actor_grad_norm", "real/critic_grad_norm", "real/episodes", "real/return",
           "real/acting_drift", "time/real_ms"})
       names.emplace_back(name);
+  if (options_.behaviour.real_episodes > 0 && options_.behaviour.real_target_kl > 0)
+    names.emplace_back("real/gradient_steps");
   for (const auto& name : purifier_->metric_names()) names.push_back(name);
   if (purifier_->split_weights().defined())
     for (const auto& group : feature_groups_)

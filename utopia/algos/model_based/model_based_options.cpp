@@ -138,6 +138,7 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   p.real_mini_batch = b.integer("real_mini_batch", p.real_mini_batch, 1, 1 << 20);
   p.real_ratio = b.enum_choice("real_ratio", p.real_ratio,
                                {{"acting", RealRatio::acting}, {"proximal", RealRatio::proximal}});
+  p.real_target_kl = b.real("real_target_kl", p.real_target_kl, 0.0);
   p.greedy_weights =
       b.enum_choice("greedy_weights", p.greedy_weights,
                     {{"current", GreedyWeights::current}, {"average", GreedyWeights::average}});

@@ -172,6 +172,11 @@ struct BehaviourConfig {
   int64_t real_epochs = 15;
   int64_t real_mini_batch = 1;
   RealRatio real_ratio = RealRatio::acting;
+  // > 0: the real update stops at the first mini-batch whose approx KL to its old policy
+  // exceeds this (PpoUpdateOptions::target_kl). With real_ratio acting the old policy is
+  // the acting one, which imagination has already moved from, so the update may stop at
+  // once; proximal measures from the policy the update starts at. 0: all real_epochs.
+  double real_target_kl = 0;
   GreedyWeights greedy_weights = GreedyWeights::current;
   // The average's half-life in env steps. It is kept (and checkpointed) whichever weights
   // greedy acting uses, so `utopia eval --set algo.behaviour.greedy_weights=...` can

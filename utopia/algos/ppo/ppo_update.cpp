@@ -1,14 +1,24 @@
 #include "utopia/algos/ppo/ppo_update.h"
 
+#include <algorithm>
+
 #include <torch/torch.h>
 
 #include "utopia/algos/ppo/masks.h"
+#include "utopia/distributed/group.h"
 
 namespace utopia::algos {
 
 namespace {
 torch::Tensor pick(const torch::Tensor& x, const torch::Tensor& idx, int64_t dim = 0) {
   return x.defined() ? x.index_select(dim, idx) : torch::Tensor();
+}
+
+// The mini-batch's approx_kl over every rank's samples, so all ranks stop together.
+double shared_approx_kl(const PpoLosses& losses, distributed::Group* group) {
+  if (!group) return losses.approx_kl;
+  const double count = losses.policy_count.item<double>();
+  return group->sum(losses.approx_kl * count) / std::max(group->sum(count), 1.0);
 }
 }  // namespace
 
@@ -34,7 +44,8 @@ MetricRow ppo_update(const PpoData& d, modules::PolicyNet& actor,
                      const MiniBatchPlan& mini_batches) {
   MetricRow sums;
   int64_t count = 0;
-  for (int64_t epoch = 0; epoch < o.epochs; ++epoch) {
+  bool reached_target = false;
+  for (int64_t epoch = 0; epoch < o.epochs && !reached_target; ++epoch) {
     for (const torch::Tensor& idx : mini_batches(epoch)) {
       auto logits =
           std::get<0>(actor->forward(pick(d.actor_inputs, idx), pick(d.actor_h0, idx, 1)));
@@ -52,12 +63,17 @@ MetricRow ppo_update(const PpoData& d, modules::PolicyNet& actor,
       in.old_values = pick(d.old_values, idx);
       in.returns = pick(d.returns, idx);
       in.value_mask = pick(d.value_mask, idx);
-      ppo_step(ppo_losses(in, o.loss), *actor, actor_optimizer, *critic, critic_optimizer, o.step,
-               sums);
+      const PpoLosses losses = ppo_losses(in, o.loss);
+      if (o.target_kl > 0 && shared_approx_kl(losses, o.step.group) > o.target_kl) {
+        reached_target = true;
+        break;
+      }
+      ppo_step(losses, *actor, actor_optimizer, *critic, critic_optimizer, o.step, sums);
       ++count;
     }
   }
   for (auto& [name, v] : sums) v /= static_cast<double>(count);
+  if (o.target_kl > 0) sums["losses/gradient_steps"] = static_cast<double>(count);
   return sums;
 }
 

@@ -43,6 +43,11 @@ struct PpoUpdateOptions {
   int64_t epochs = 1;
   PpoLossOptions loss;
   PpoStepOptions step;
+  // > 0: the update ends before the first gradient step whose mini-batch's approx_kl (to
+  // the old policy, over the ranks' samples when data parallel) exceeds it, so one update
+  // moves the policy by about this much at most (Stable-Baselines3's target_kl, without its
+  // 1.5 factor). 0: every epoch runs.
+  double target_kl = 0;
 };
 
 PpoLossOptions ppo_loss_options(const PpoOptions& options);
@@ -54,7 +59,8 @@ PpoStepOptions ppo_step_options(const PpoOptions& options, int64_t env_steps);
 using MiniBatchPlan = std::function<std::vector<torch::Tensor>(int64_t epoch)>;
 
 // Runs the update and returns the mean over its gradient steps of the scalars
-// ppo_step() reports (empty when no step was made).
+// ppo_step() reports (empty when no step was made); with a target_kl, also
+// losses/gradient_steps, the steps made (epochs x mini-batches when none stopped it).
 MetricRow ppo_update(const PpoData& data, modules::PolicyNet& actor,
                      torch::optim::Optimizer& actor_optimizer, modules::PolicyNet& critic,
                      torch::optim::Optimizer& critic_optimizer, const PpoUpdateOptions& options,
