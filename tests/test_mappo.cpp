@@ -197,75 +197,64 @@ TEST_CASE("PPO's target_kl stops the update before the step that would pass it",
             .squeeze(-1);
     d.old_values = std::get<0>(critic0->forward(d.critic_inputs, {})).squeeze(-1);
   }
-  algos::PpoUpdateOptions o;
-  o.epochs = 20;
-  o.step.entropy_coef = 0;
   auto whole_batch = [](int64_t) { return std::vector<torch::Tensor>{torch::arange(12)}; };
-  struct Run {
+  // A learner starting at actor0 and critic0, with its own optimizers.
+  struct Learner {
     modules::PolicyNet actor, critic;
-    MetricRow metrics;
-  };
-  auto run = [&](double target_kl) {
-    Run r{make(3, 1.0), make(1, 1.0), {}};
-    torch::optim::Adam actor_opt(r.actor->parameters(), torch::optim::AdamOptions(0.05));
-    torch::optim::Adam critic_opt(r.critic->parameters(), torch::optim::AdamOptions(0.05));
-    {
+    torch::optim::Adam actor_opt, critic_opt;
+    Learner(const modules::PolicyNet& a, const modules::PolicyNet& c)
+        : actor(a->options()),
+          critic(c->options()),
+          actor_opt(actor->parameters(), torch::optim::AdamOptions(0.05)),
+          critic_opt(critic->parameters(), torch::optim::AdamOptions(0.05)) {
       torch::NoGradGuard no_grad;
-      for (auto& [a, b] : {std::pair{r.actor, actor0}, std::pair{r.critic, critic0}})
-        for (size_t i = 0; i < a->parameters().size(); ++i)
-          a->parameters()[i].copy_(b->parameters()[i]);
+      for (auto [to, from] : {std::pair{actor, a}, std::pair{critic, c}})
+        for (size_t i = 0; i < to->parameters().size(); ++i)
+          to->parameters()[i].copy_(from->parameters()[i]);
     }
-    o.target_kl = target_kl;
-    r.metrics = algos::ppo_update(d, r.actor, actor_opt, r.critic, critic_opt, o, whole_batch);
-    return r;
+    MetricRow update(const algos::PpoData& d, int64_t epochs, double target_kl,
+                     const algos::MiniBatchPlan& plan) {
+      algos::PpoUpdateOptions o;
+      o.epochs = epochs;
+      o.step.entropy_coef = 0;
+      o.target_kl = target_kl;
+      return algos::ppo_update(d, actor, actor_opt, critic, critic_opt, o, plan);
+    }
+    bool same_weights(const Learner& other) const {
+      auto a = actor->parameters(), b = other.actor->parameters();
+      auto c = critic->parameters(), e = other.critic->parameters();
+      a.insert(a.end(), c.begin(), c.end());
+      b.insert(b.end(), e.begin(), e.end());
+      for (size_t i = 0; i < a.size(); ++i)
+        if (!torch::equal(a[i], b[i])) return false;
+      return true;
+    }
   };
-  // The reference: every epoch runs; record the KL each step started from.
-  Run full = run(0);
-  REQUIRE(full.metrics.count("losses/gradient_steps") == 0);
+  // The reference: 20 updates of one step each (one Adam state throughout), the KL each
+  // step started from.
   std::vector<double> kl_before;
-  {
-    Run ref{make(3, 1.0), make(1, 1.0), {}};
-    torch::optim::Adam actor_opt(ref.actor->parameters(), torch::optim::AdamOptions(0.05));
-    torch::optim::Adam critic_opt(ref.critic->parameters(), torch::optim::AdamOptions(0.05));
-    {
-      torch::NoGradGuard no_grad;
-      for (auto& [a, b] : {std::pair{ref.actor, actor0}, std::pair{ref.critic, critic0}})
-        for (size_t i = 0; i < a->parameters().size(); ++i)
-          a->parameters()[i].copy_(b->parameters()[i]);
-    }
-    for (int64_t step = 0; step < o.epochs; ++step) {
-      o.target_kl = 0;
-      o.epochs = 1;
-      kl_before.push_back(algos::ppo_update(d, ref.actor, actor_opt, ref.critic, critic_opt, o,
-                                            whole_batch)["losses/approx_kl"]);
-      o.epochs = 20;
-    }
-  }
+  Learner reference(actor0, critic0);
+  for (int step = 0; step < 20; ++step)
+    kl_before.push_back(reference.update(d, 1, 0, whole_batch)["losses/approx_kl"]);
   REQUIRE(kl_before[0] == 0.0);
   // A target between the KLs before steps 4 and 5 (a rising run of them there): four steps.
   REQUIRE(kl_before[3] < kl_before[4]);
   const double target = 0.5 * (kl_before[3] + kl_before[4]);
-  for (int64_t k = 0; k < 4; ++k) REQUIRE(kl_before[k] <= target);
-  Run stopped = run(target);
-  REQUIRE(stopped.metrics.at("losses/gradient_steps") == 4.0);
-  // Its networks are those of four plain steps: the reference's after its fourth.
-  Run four = [&] {
-    o.epochs = 4;
-    Run r = run(0);
-    o.epochs = 20;
-    return r;
-  }();
-  for (size_t i = 0; i < stopped.actor->parameters().size(); ++i)
-    REQUIRE(torch::equal(stopped.actor->parameters()[i], four.actor->parameters()[i]));
-  for (size_t i = 0; i < stopped.critic->parameters().size(); ++i)
-    REQUIRE(torch::equal(stopped.critic->parameters()[i], four.critic->parameters()[i]));
-  REQUIRE(stopped.metrics.at("losses/approx_kl") ==
+  for (int k = 0; k < 4; ++k) REQUIRE(kl_before[k] <= target);
+  Learner stopped(actor0, critic0), four(actor0, critic0);
+  const MetricRow m = stopped.update(d, 20, target, whole_batch);
+  REQUIRE(m.at("losses/gradient_steps") == 4.0);
+  REQUIRE(m.at("losses/approx_kl") ==
           Approx((kl_before[0] + kl_before[1] + kl_before[2] + kl_before[3]) / 4));
+  // Its networks are those of four plain steps.
+  REQUIRE(four.update(d, 4, 0, whole_batch).count("losses/gradient_steps") == 0);
+  REQUIRE(stopped.same_weights(four));
   // A target the KL never reaches changes nothing but the extra column.
-  Run loose = run(1e9);
-  REQUIRE(loose.metrics.at("losses/gradient_steps") == 20.0);
-  for (size_t i = 0; i < loose.actor->parameters().size(); ++i)
-    REQUIRE(torch::equal(loose.actor->parameters()[i], full.actor->parameters()[i]));
+  Learner full(actor0, critic0), loose(actor0, critic0);
+  full.update(d, 20, 0, whole_batch);
+  REQUIRE(loose.update(d, 20, 1e9, whole_batch).at("losses/gradient_steps") == 20.0);
+  REQUIRE(loose.same_weights(full));
+  REQUIRE(full.same_weights(reference));
 }
 
 TEST_CASE("MAPPO's agent-specific critic sees the state and the agent's observation",
