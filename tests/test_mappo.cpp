@@ -175,9 +175,9 @@ TEST_CASE("PPO's target_kl stops the update before the step that would pass it",
   // A fixed batch of 12 one-agent steps, old log-probabilities those of the starting
   // policy (the first step's KL is exactly 0), a large learning rate so the KL grows.
   torch::manual_seed(3);
-  auto make = [](int64_t out, double gain) {
+  auto make = [](int64_t out) {
     return modules::PolicyNet(
-        modules::PolicyNetOptions(4, out).hidden(8).recurrent(false).output_gain(gain));
+        modules::PolicyNetOptions(4, out).hidden(8).recurrent(false).output_gain(1.0));
   };
   algos::PpoData d;
   d.actor_inputs = torch::randn({12, 1, 4});
@@ -188,7 +188,7 @@ TEST_CASE("PPO's target_kl stops the update before the step that would pass it",
   d.critic_inputs = d.actor_inputs;
   d.returns = torch::randn({12, 1});
   d.value_mask = d.policy_mask;
-  auto actor0 = make(3, 1.0), critic0 = make(1, 1.0);
+  auto actor0 = make(3), critic0 = make(1);
   {
     torch::NoGradGuard no_grad;
     d.old_log_probs =

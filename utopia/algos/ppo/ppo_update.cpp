@@ -14,11 +14,15 @@ torch::Tensor pick(const torch::Tensor& x, const torch::Tensor& idx, int64_t dim
   return x.defined() ? x.index_select(dim, idx) : torch::Tensor();
 }
 
-// The mini-batch's approx_kl over every rank's samples, so all ranks stop together.
+// The mini-batch's approx_kl over every rank's samples (one allreduce of the KL sum and
+// the count), so all ranks stop together.
 double shared_approx_kl(const PpoLosses& losses, distributed::Group* group) {
   if (!group) return losses.approx_kl;
   const double count = losses.policy_count.item<double>();
-  return group->sum(losses.approx_kl * count) / std::max(group->sum(count), 1.0);
+  std::vector<torch::Tensor> sums = {
+      torch::tensor({losses.approx_kl * count, count}, torch::kFloat64)};
+  group->allreduce_sum(sums);
+  return sums[0][0].item<double>() / std::max(sums[0][1].item<double>(), 1.0);
 }
 }  // namespace
 
