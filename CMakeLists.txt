@@ -120,6 +120,7 @@ add_library(utopia_lib STATIC
   utopia/algos/ppo/ppo_options.cpp
   utopia/algos/ppo/ppo_update.cpp
   utopia/algos/ppo/masks.cpp
+  utopia/algos/ppo/return_scale.cpp
   utopia/algos/mappo/mappo.cpp
   utopia/algos/action_sampling.cpp
   utopia/algos/model_based/model_based_options.cpp

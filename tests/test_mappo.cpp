@@ -17,6 +17,7 @@
 #include "utopia/algos/ppo/ppo_loss.h"
 #include "utopia/algos/ppo/ppo_options.h"
 #include "utopia/algos/ppo/ppo_update.h"
+#include "utopia/algos/ppo/return_scale.h"
 #include "utopia/core/checkpoint_file.h"
 #include "utopia/core/errors.h"
 #include "utopia/core/metrics.h"
@@ -169,6 +170,29 @@ TEST_CASE("the linear schedules (entropy, learning rate) on hand values", "[algo
   // To 0, the schedule is MAPPO's learning-rate decay lr * (1 - e / end) to the bit.
   REQUIRE(algos::linear_schedule(1e-3, 0.0, 200, 800) == 1e-3 * (1.0 - 200.0 / 800.0));
   REQUIRE(algos::linear_schedule(1e-3, 0.0, 900, 800) == 0.0);
+}
+
+TEST_CASE("the return scale: a moving 5-95 percentile spread, never below 1", "[algos][ppo]") {
+  // The returns 0..100 where the mask is 1, and 1e6 where it is 0 (never counted).
+  auto returns = torch::cat({torch::arange(101, torch::kFloat32), torch::full({19}, 1e6)});
+  auto mask = torch::cat({torch::ones({101}), torch::zeros({19})});
+  // Linear interpolation: the 5th percentile of 0..100 is 5, the 95th 95.
+  REQUIRE(algos::masked_percentile_range(returns, mask, 0.05, 0.95) == Approx(90.0));
+  REQUIRE(algos::masked_percentile_range(returns, torch::zeros({120}), 0.05, 0.95) == 0.0);
+
+  algos::ReturnScale scale;
+  REQUIRE(scale.range() == -1.0);
+  REQUIRE(scale.divisor() == 1.0);
+  scale.update(returns.view({4, 30}), mask.view({4, 30}));  // the first batch sets S
+  REQUIRE(scale.range() == Approx(90.0));
+  REQUIRE(scale.divisor() == Approx(90.0));
+  scale.update(torch::full({8}, 3.0f), torch::ones({8}));  // spread 0: S = 0.99 * 90
+  REQUIRE(scale.range() == Approx(89.1));
+
+  algos::ReturnScale small;
+  small.update(torch::tensor({0.0f, 0.5f}), torch::ones({2}));  // 0.475 - 0.025
+  REQUIRE(small.range() == Approx(0.45));
+  REQUIRE(small.divisor() == 1.0);
 }
 
 TEST_CASE("PPO's target_kl stops the update before the step that would pass it", "[algos][ppo]") {

@@ -285,10 +285,12 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
                       {"diffusion", {{"width", 16}, {"condition_on_global", with_h}}},
                       {"guidance", {{"hidden", 16}}},
                       {"behaviour", {{"starts", 32}, {"hidden", 16}}}};
-    if (chunks) {  // and the scheduled entropy and the decoded actor input
+    if (chunks) {  // and the scheduled entropy, the decoded actor input and the return
+                   // scale, whose moving spread the checkpoint holds
       config["algo"]["behaviour"]["entropy_schedule"] = "linear";
       config["algo"]["behaviour"]["entropy_decay_env_steps"] = 300;
       config["algo"]["behaviour"]["actor_input"] = "decoded";
+      config["algo"]["behaviour"]["advantage_scale"] = "return_range";
     }
     if (real) {  // the update on real episodes every 3 (some pending at the stop), which
                  // a KL target can stop early

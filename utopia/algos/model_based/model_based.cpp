@@ -505,6 +505,8 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
   }
   if (b.ppo.entropy_schedule != EntropySchedule::constant)
     m["losses/entropy_coef"] = update_options.step.entropy_coef;
+  if (b.advantage_scale == AdvantageScale::return_range)
+    m["behaviour/return_scale"] = return_scale_.divisor();
   m["time/behaviour_ms"] = ms_since(t0);
   ++behaviour_updates_;
   return m;
@@ -521,7 +523,12 @@ ModelBased::ValueTargets ModelBased::value_targets(const torch::Tensor& raw_valu
   t.raw_returns = advantages + values.slice(1, 0, reward.size(1));
   value_norm_->update(t.raw_returns, alive, group_);
   t.returns = value_norm_->normalize(t.raw_returns);
-  t.advantages = masked_normalize(advantages, alive, group_);
+  if (options_.behaviour.advantage_scale == AdvantageScale::return_range) {
+    return_scale_.update(t.raw_returns, alive, group_);
+    t.advantages = advantages / return_scale_.divisor();
+  } else {
+    t.advantages = masked_normalize(advantages, alive, group_);
+  }
   return t;
 }
 
@@ -704,6 +711,8 @@ std::vector<std::string> ModelBased::metric_names() const {
       names.emplace_back(name);
   if (options_.behaviour.real_episodes > 0 && options_.behaviour.real_target_kl > 0)
     names.emplace_back("real/gradient_steps");
+  if (options_.behaviour.advantage_scale == AdvantageScale::return_range)
+    names.emplace_back("behaviour/return_scale");
   for (const auto& name : purifier_->metric_names()) names.push_back(name);
   if (purifier_->split_weights().defined())
     for (const auto& group : feature_groups_)
@@ -744,6 +753,7 @@ void ModelBased::save(torch::serialize::OutputArchive& archive) const {
     archive.write(name, torch::tensor(*value, torch::kFloat64));
   for (const auto& [name, value] : plan())
     archive.write(name, torch::tensor(*value, torch::kInt64));
+  archive.write("return_range", torch::tensor(return_scale_.range(), torch::kFloat64));
   if (options_.behaviour.real_episodes > 0) real_episodes_.save(archive);
   greedy_average_.save(archive, "greedy_average");
   archive.write("greedy_average_env_steps",
@@ -778,6 +788,10 @@ void ModelBased::load(torch::serialize::InputArchive& archive) {
   for (const auto& [name, field] : plan()) {  // checkpoints of earlier builds: no plan pending
     torch::Tensor value;
     *field = archive.try_read(name, value) ? value.item<int64_t>() : 0;
+  }
+  {  // checkpoints of earlier builds: no return scale yet
+    torch::Tensor value;
+    return_scale_.set_range(archive.try_read("return_range", value) ? value.item<double>() : -1);
   }
   if (options_.behaviour.real_episodes > 0) real_episodes_.load(archive);
   // Checkpoints of earlier builds have no average: it restarts from the loaded weights.

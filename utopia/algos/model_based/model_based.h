@@ -37,6 +37,7 @@
 #include "utopia/algos/model_based/purifier.h"
 #include "utopia/algos/model_based/real_episodes.h"
 #include "utopia/algos/model_based/world_model.h"
+#include "utopia/algos/ppo/return_scale.h"
 #include "utopia/algos/weight_average.h"
 
 namespace utopia::algos {
@@ -105,12 +106,12 @@ class ModelBased final : public Algorithm {
   MetricRow behaviour_update(const ImaginationStart& starts);
   MetricRow real_update();  // PPO on the pending real episodes (behaviour.real_episodes)
   struct ValueTargets {
-    torch::Tensor advantages;   // normalised over `alive`
+    torch::Tensor advantages;   // scaled as behaviour.advantage_scale says
     torch::Tensor returns;      // in the critic's scale
     torch::Tensor raw_returns;  // in the reward's scale
   };
   // GAE over trajectories [S, H] from the critic's raw outputs [S, H+1]; updates the value
-  // normaliser with the returns.
+  // normaliser (and the return scale) with the returns.
   ValueTargets value_targets(const torch::Tensor& raw_values, const torch::Tensor& reward,
                              const torch::Tensor& terminated, const torch::Tensor& alive);
   // The newest episodes (not yet trained on) as a held-out set: the world model's loss per
@@ -140,6 +141,7 @@ class ModelBased final : public Algorithm {
   WorldModel world_model_{nullptr};
   modules::PolicyNet actor_{nullptr}, critic_{nullptr};
   modules::ValueNormalizer value_norm_{nullptr};
+  ReturnScale return_scale_;  // behaviour.advantage_scale return_range
   std::unique_ptr<torch::optim::Adam> world_model_optimizer_, actor_optimizer_, critic_optimizer_;
   std::mt19937_64 rng_;      // acting, replay sampling
   at::Generator generator_;  // every torch sampling op of training and exploring

@@ -126,6 +126,9 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   p.critic_lr = b.real("critic_lr", p.critic_lr, 1e-8, 1.0);
   p.hidden = b.integer("hidden", p.hidden, 1, 4096);
   p.avail_threshold = b.real("avail_threshold", p.avail_threshold, 0.0, 1.0);
+  p.advantage_scale = b.enum_choice(
+      "advantage_scale", p.advantage_scale,
+      {{"batch_std", AdvantageScale::batch_std}, {"return_range", AdvantageScale::return_range}});
   p.actor_input =
       b.enum_choice("actor_input", p.actor_input,
                     {{"purified", ActorInput::purified}, {"decoded", ActorInput::decoded}});

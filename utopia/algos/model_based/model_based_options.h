@@ -57,6 +57,11 @@ enum class RealRatio { acting, proximal };
 // The weights greedy (evaluation) acting uses: the live ones, or their exponential moving
 // average over env steps (WeightAverage; purifier, world model and actor).
 enum class GreedyWeights { current, average };
+// How the behaviour's advantages are scaled. `batch_std`: standardised over each batch's
+// alive steps (PPO's habit). `return_range`: divided by max(1, S), S the moving 5-95
+// percentile spread of the returns (DreamerV3; algos::ReturnScale), which leaves small
+// advantages small when the returns carry no signal.
+enum class AdvantageScale { batch_std, return_range };
 enum class BehaviourAlgo {
   ppo,
   actor_critic,  // Dreamer-style REINFORCE on lambda-returns
@@ -159,6 +164,8 @@ struct BehaviourConfig {
   double critic_lr = 5e-4;
   int64_t hidden = 128;
   double avail_threshold = 0.5;  // predicted availability above this is available
+  // Imagination's and the real update's advantages (one scale, updated by both).
+  AdvantageScale advantage_scale = AdvantageScale::batch_std;
   ActorInput actor_input = ActorInput::purified;
   PurifyNoise greedy_noise = PurifyNoise::sampled;
   PurifyNoise explore_noise = PurifyNoise::sampled;
