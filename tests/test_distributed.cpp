@@ -11,6 +11,7 @@
 
 #include "utopia/algos/algorithm.h"
 #include "utopia/algos/ppo/masks.h"
+#include "utopia/algos/ppo/return_scale.h"
 #include "utopia/distributed/gradient_average.h"
 #include "utopia/distributed/group.h"
 #include "utopia/distributed/local_launch.h"
@@ -198,6 +199,15 @@ TEST_CASE("advantages normalised over ranks equal those of one process", "[distr
     auto mine = algos::masked_normalize(x.slice(0, 3 * g.rank(), 3 * g.rank() + 3),
                                         mask.slice(0, 3 * g.rank(), 3 * g.rank() + 3), &g);
     CHECK(torch::allclose(mine, whole.slice(0, 3 * g.rank(), 3 * g.rank() + 3), 1e-5, 1e-6));
+  });
+}
+
+TEST_CASE("the return spread over ranks is the mean of the ranks' spreads", "[distributed]") {
+  // Rank 0 holds 0..100 (spread 90), rank 1 the same times 3 (spread 270): both get 180.
+  on_ranks(2, [&](Group& g) {
+    auto returns = torch::arange(101, torch::kFloat32) * (1 + 2 * g.rank());
+    CHECK(algos::masked_percentile_range(returns, torch::ones({101}), 0.05, 0.95, &g) ==
+          Approx(180.0));
   });
 }
 

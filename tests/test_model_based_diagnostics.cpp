@@ -139,7 +139,14 @@ TEST_CASE("diagnostics: an exact world model imagines the real return of its sta
   REQUIRE(real > 4.0);
   REQUIRE(real < 9.81);
   INFO("imagined " << imagined << ", real " << real);
-  REQUIRE(std::abs(imagined - real) < 0.01 * real);
+  // On whole episodes the model is exact: 0.01-0.02% off at 120 episodes (OpenBLAS's
+  // Haswell and Zen kernels alike). On 2-step chunks it learns the dynamics of two steps
+  // from the zero state and imagination rolls six from there: its error moved between
+  // 0.04% and 11% from one log point to the next over 240 episodes, on both kernel sets.
+  // A real return cut at the chunk's end would be 47% low (a mean of 3.99 against 7.58
+  // over the chunks' starts), so 10% still tells the two apart.
+  const double tolerance = sequence_length == 0 ? 0.01 : 0.10;
+  REQUIRE(std::abs(imagined - real) < tolerance * real);
   // Dreamer-MA has no split, so no split columns.
   for (const auto& name : run.learner.metric_names()) REQUIRE(name.rfind("split/", 0) != 0);
 }
