@@ -10,8 +10,10 @@ double masked_percentile_range(const torch::Tensor& x, const torch::Tensor& mask
                                double high, distributed::Group* group) {
   auto values = x.masked_select(mask.to(torch::kBool)).to(torch::kFloat64);
   double range = 0;
-  if (values.numel() > 0)
-    range = (torch::quantile(values, high) - torch::quantile(values, low)).item<double>();
+  if (values.numel() > 0) {
+    auto q = torch::quantile(values, torch::tensor({low, high}, torch::kFloat64));  // one sort
+    range = (q[1] - q[0]).item<double>();
+  }
   if (group == nullptr) return range;
   return group->sum(range) / group->size();
 }
