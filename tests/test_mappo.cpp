@@ -150,6 +150,10 @@ TEST_CASE("MAPPO options: PopArt needs ValueNorm, a linear schedule needs its le
   REQUIRE_THROWS_WITH(
       runner::parse_experiment(config, "x"),
       Catch::Contains("algo.entropy_decay_env_steps") && Catch::Contains("required"));
+  config["algo"] = {{"name", "utopia"}, {"behaviour", {{"lr_schedule", "linear"}}}};
+  REQUIRE_THROWS_WITH(
+      runner::parse_experiment(config, "x"),
+      Catch::Contains("algo.behaviour.lr_decay_env_steps") && Catch::Contains("required"));
   config["algo"] = {{"name", "utopia"}, {"behaviour", {{"entropy_schedule", "cosine"}}}};
   REQUIRE_THROWS_WITH(runner::parse_experiment(config, "x"),
                       Catch::Contains("algo.behaviour.entropy_schedule"));
@@ -170,6 +174,14 @@ TEST_CASE("the linear schedules (entropy, learning rate) on hand values", "[algo
   // To 0, the schedule is MAPPO's learning-rate decay lr * (1 - e / end) to the bit.
   REQUIRE(algos::linear_schedule(1e-3, 0.0, 200, 800) == 1e-3 * (1.0 - 200.0 / 800.0));
   REQUIRE(algos::linear_schedule(1e-3, 0.0, 900, 800) == 0.0);
+  // The learning rates' factor: 1 when constant, 1 - e / end to 0 when linear.
+  REQUIRE(algos::lr_factor_at(o, 300) == 1.0);
+  o.lr_schedule = algos::LrSchedule::linear;
+  o.lr_decay_env_steps = 800;
+  REQUIRE(algos::lr_factor_at(o, 200) == 0.75);
+  REQUIRE(algos::lr_factor_at(o, 800) == 0.0);
+  REQUIRE(algos::lr_factor_at(o, 1200) == 0.0);
+  REQUIRE(5e-4 * algos::lr_factor_at(o, 200) == algos::linear_schedule(5e-4, 0.0, 200, 800));
 }
 
 TEST_CASE("the return scale: a moving 5-95 percentile spread, never below 1", "[algos][ppo]") {

@@ -298,6 +298,9 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
       config["algo"]["behaviour"]["real_epochs"] = 4;
       config["algo"]["behaviour"]["real_ratio"] = "proximal";
       config["algo"]["behaviour"]["real_target_kl"] = 1e-9;
+      // and the learning rates' linear decay, which both updates follow
+      config["algo"]["behaviour"]["lr_schedule"] = "linear";
+      config["algo"]["behaviour"]["lr_decay_env_steps"] = 350;
     }
     if (average) {  // greedy evaluation with the moving average, which the checkpoint holds
       config["algo"]["behaviour"]["greedy_weights"] = "average";
@@ -316,6 +319,22 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
       }
       REQUIRE(log_points >= 3);
       REQUIRE(fewest_steps < 4);  // the target stopped updates
+      // Each phase in a row ran at an env step in (previous row, this row]; the default
+      // behaviour.lr is 5e-4.
+      double previous_steps = 0;
+      int scheduled = 0;
+      for (const auto& row : c.full_rows) {
+        const double steps = row.at("env_steps"), lr = row.at("behaviour/actor_lr");
+        if (!std::isnan(lr)) {
+          INFO("env steps " << steps);
+          REQUIRE(lr <= 5e-4 * std::max(0.0, 1.0 - previous_steps / 350) + 1e-12);
+          REQUIRE(lr >= 5e-4 * std::max(0.0, 1.0 - steps / 350) - 1e-12);
+          if (previous_steps >= 350) REQUIRE(lr == 0.0);
+          ++scheduled;
+        }
+        previous_steps = steps;
+      }
+      REQUIRE(scheduled >= 3);
     }
     REQUIRE(c.full_finished);
     REQUIRE(c.stopped_early);

@@ -36,15 +36,6 @@ torch::Tensor per_row(const torch::Tensor& x) {
   return x.transpose(1, 2).reshape(out);
 }
 
-void set_learning_rate(torch::optim::Optimizer& optimizer, double lr) {
-  for (auto& group : optimizer.param_groups())
-    static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
-}
-
-double learning_rate(torch::optim::Optimizer& optimizer) {
-  return static_cast<torch::optim::AdamOptions&>(optimizer.param_groups().front().options()).lr();
-}
-
 }  // namespace
 
 Mappo::Mappo(const envs::EnvSpec& spec, MappoOptions options, uint64_t seed)
@@ -137,10 +128,10 @@ MetricRow Mappo::update(const data::EpisodeBatch& b, int64_t env_steps) {
   auto filled = blob(b.filled.data(), {e, limit}, torch::kFloat32).slice(1, 0, steps);
   auto mask = filled.unsqueeze(2) * active_agent_mask(avail);  // [E, T, N]
 
-  if (options_.linear_lr_decay) {
-    const int64_t end = options_.lr_decay_env_steps;
-    set_learning_rate(*actor_optimizer_, linear_schedule(options_.lr, 0.0, env_steps, end));
-    set_learning_rate(*critic_optimizer_, linear_schedule(options_.critic_lr, 0.0, env_steps, end));
+  if (options_.ppo.lr_schedule != LrSchedule::constant) {
+    const double factor = lr_factor_at(options_.ppo, env_steps);
+    set_learning_rate(*actor_optimizer_, options_.lr * factor);
+    set_learning_rate(*critic_optimizer_, options_.critic_lr * factor);
   }
 
   // Rows are (episode, agent) pairs, row = episode * N + agent; training units are rows
@@ -240,7 +231,8 @@ MetricRow Mappo::update(const data::EpisodeBatch& b, int64_t env_steps) {
   update_options.step.group = group_;
   MetricRow sums = ppo_update(data, actor_, *actor_optimizer_, critic_, *critic_optimizer_,
                               update_options, mini_batches);
-  if (options_.linear_lr_decay) sums["losses/actor_lr"] = learning_rate(*actor_optimizer_);
+  if (options_.ppo.lr_schedule != LrSchedule::constant)
+    sums["losses/actor_lr"] = learning_rate(*actor_optimizer_);
   if (options_.ppo.entropy_schedule != EntropySchedule::constant)
     sums["losses/entropy_coef"] = update_options.step.entropy_coef;
   ++updates_;
@@ -258,7 +250,7 @@ std::vector<std::string> Mappo::metric_names() const {
   std::vector<std::string> names = {
       "losses/policy_loss", "losses/value_loss",      "losses/entropy",         "losses/approx_kl",
       "losses/clipfrac",    "losses/actor_grad_norm", "losses/critic_grad_norm"};
-  if (options_.linear_lr_decay) names.push_back("losses/actor_lr");
+  if (options_.ppo.lr_schedule != LrSchedule::constant) names.push_back("losses/actor_lr");
   if (options_.ppo.entropy_schedule != EntropySchedule::constant)
     names.push_back("losses/entropy_coef");
   return names;

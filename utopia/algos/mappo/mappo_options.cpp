@@ -27,12 +27,6 @@ MappoOptions parse_mappo_options(ConfigReader& c, const std::string& name) {
     throw ConfigError(c.key_path("popart") +
                       ": PopArt rescales the critic by the value statistics, so it needs "
                       "value_norm: true");
-  o.linear_lr_decay = c.choice("lr_schedule", "constant", {"constant", "linear"}) == "linear";
-  o.lr_decay_env_steps = c.integer("lr_decay_env_steps", o.lr_decay_env_steps, 0);
-  if (o.linear_lr_decay && o.lr_decay_env_steps == 0)
-    throw ConfigError(c.key_path("lr_decay_env_steps") +
-                      ": required with lr_schedule \"linear\" (expected a positive env step "
-                      "count at which the learning rates reach 0, usually train.env_steps)");
   return o;
 }
 

@@ -44,10 +44,6 @@ struct MappoOptions {
   // With value_norm: rescale the critic's output layer whenever the statistics move, so
   // its denormalised outputs are unchanged (PopArt, the reference's use_popart).
   bool popart = false;
-  // "constant", or "linear": both learning rates fall linearly from their value at env
-  // step 0 to 0 at lr_decay_env_steps (required then; usually the run's budget).
-  bool linear_lr_decay = false;
-  int64_t lr_decay_env_steps = 0;  // 0 with "linear" is an error
 };
 
 // Reads the `algo` section for `name` ("mappo" or "ippo").

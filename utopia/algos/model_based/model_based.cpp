@@ -493,6 +493,7 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
                               ib.unavailable);
   };
   const torch::Tensor before = policy_log_probs();
+  schedule_behaviour_lr();
   for (const auto& [k, v] : ppo_update(data, actor_, *actor_optimizer_, critic_, *critic_optimizer_,
                                        update_options, mini_batches))
     m[k] = v;
@@ -507,9 +508,19 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
     m["losses/entropy_coef"] = update_options.step.entropy_coef;
   if (b.advantage_scale == AdvantageScale::return_range)
     m["behaviour/return_scale"] = return_scale_.divisor();
+  if (b.ppo.lr_schedule != LrSchedule::constant)
+    m["behaviour/actor_lr"] = learning_rate(*actor_optimizer_);
   m["time/behaviour_ms"] = ms_since(t0);
   ++behaviour_updates_;
   return m;
+}
+
+void ModelBased::schedule_behaviour_lr() {
+  const auto& b = options_.behaviour;
+  if (b.ppo.lr_schedule == LrSchedule::constant) return;
+  const double factor = lr_factor_at(b.ppo, last_env_steps_);
+  set_learning_rate(*actor_optimizer_, b.lr * factor);
+  set_learning_rate(*critic_optimizer_, b.critic_lr * factor);
 }
 
 ModelBased::ValueTargets ModelBased::value_targets(const torch::Tensor& raw_values,
@@ -586,6 +597,7 @@ MetricRow ModelBased::real_update() {
   update_options.loss = ppo_loss_options(b.ppo);
   update_options.step = ppo_step_options(b.ppo, last_env_steps_);
   update_options.step.group = group_;
+  schedule_behaviour_lr();
   for (const auto& [k, v] : ppo_update(data, actor_, *actor_optimizer_, critic_, *critic_optimizer_,
                                        update_options, mini_batches))
     m["real/" + k.substr(k.find('/') + 1)] = v;
@@ -713,6 +725,8 @@ std::vector<std::string> ModelBased::metric_names() const {
     names.emplace_back("real/gradient_steps");
   if (options_.behaviour.advantage_scale == AdvantageScale::return_range)
     names.emplace_back("behaviour/return_scale");
+  if (options_.behaviour.ppo.lr_schedule != LrSchedule::constant)
+    names.emplace_back("behaviour/actor_lr");
   for (const auto& name : purifier_->metric_names()) names.push_back(name);
   if (purifier_->split_weights().defined())
     for (const auto& group : feature_groups_)

@@ -105,6 +105,8 @@ class ModelBased final : public Algorithm {
   MetricRow model_update(ImaginationStart& starts);
   MetricRow behaviour_update(const ImaginationStart& starts);
   MetricRow real_update();  // PPO on the pending real episodes (behaviour.real_episodes)
+  // The actor's and critic's learning rates at the last env step under behaviour.lr_schedule.
+  void schedule_behaviour_lr();
   struct ValueTargets {
     torch::Tensor advantages;   // scaled as behaviour.advantage_scale says
     torch::Tensor returns;      // in the critic's scale

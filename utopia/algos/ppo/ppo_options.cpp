@@ -26,6 +26,14 @@ PpoOptions parse_ppo_options(ConfigReader& c, const PpoOptions& defaults) {
     throw ConfigError(c.key_path("entropy_decay_env_steps") +
                       ": required with entropy_schedule \"linear\" (expected a positive env "
                       "step count)");
+  o.lr_schedule =
+      c.enum_choice("lr_schedule", o.lr_schedule,
+                    {{"constant", LrSchedule::constant}, {"linear", LrSchedule::linear}});
+  o.lr_decay_env_steps = c.integer("lr_decay_env_steps", o.lr_decay_env_steps, 0);
+  if (o.lr_schedule == LrSchedule::linear && o.lr_decay_env_steps == 0)
+    throw ConfigError(c.key_path("lr_decay_env_steps") +
+                      ": required with lr_schedule \"linear\" (expected a positive env step "
+                      "count at which the learning rates reach 0, usually train.env_steps)");
   o.value_coef = c.real("value_coef", o.value_coef, 0.0, 100.0);
   o.grad_clip = c.real("grad_clip", o.grad_clip, 0.0);
   o.gamma = c.real("gamma", o.gamma, 0.0, 1.0);
@@ -42,6 +50,11 @@ double linear_schedule(double start, double end, int64_t env_steps, int64_t end_
 double entropy_coef_at(const PpoOptions& o, int64_t env_steps) {
   if (o.entropy_schedule == EntropySchedule::constant) return o.entropy_coef;
   return linear_schedule(o.entropy_coef, o.entropy_final, env_steps, o.entropy_decay_env_steps);
+}
+
+double lr_factor_at(const PpoOptions& o, int64_t env_steps) {
+  if (o.lr_schedule == LrSchedule::constant) return 1.0;
+  return linear_schedule(1.0, 0.0, env_steps, o.lr_decay_env_steps);
 }
 
 }  // namespace utopia::algos

@@ -15,6 +15,11 @@ enum class EntropySchedule {
   linear,    // entropy_coef at env step 0 to entropy_final at entropy_decay_env_steps, then flat
 };
 
+enum class LrSchedule {
+  constant,  // the learner's learning rates throughout
+  linear,    // from their value at env step 0 to 0 at lr_decay_env_steps, then 0
+};
+
 struct PpoOptions {
   int64_t ppo_epochs = 15;
   int64_t num_mini_batch = 1;
@@ -25,6 +30,9 @@ struct PpoOptions {
   EntropySchedule entropy_schedule = EntropySchedule::constant;
   double entropy_final = 0.0;
   int64_t entropy_decay_env_steps = 0;  // required (> 0) with the linear schedule
+  // The actor's and the critic's learning rates (the learner holds their values).
+  LrSchedule lr_schedule = LrSchedule::constant;
+  int64_t lr_decay_env_steps = 0;  // required (> 0) with the linear schedule; usually the budget
   double value_coef = 1.0;
   double grad_clip = 10.0;  // L2 norm, per network
   double gamma = 0.99;
@@ -42,5 +50,9 @@ double linear_schedule(double start, double end, int64_t env_steps, int64_t end_
 // The entropy coefficient after `env_steps` env steps under the options' schedule: a
 // function of the env step count alone, so a resumed run continues it exactly.
 double entropy_coef_at(const PpoOptions& options, int64_t env_steps);
+
+// The factor on the learning rates after `env_steps` env steps under the options' schedule
+// (1 when constant), a function of the step count alone, as entropy_coef_at.
+double lr_factor_at(const PpoOptions& options, int64_t env_steps);
 
 }  // namespace utopia::algos

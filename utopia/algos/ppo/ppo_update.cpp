@@ -34,6 +34,15 @@ PpoLossOptions ppo_loss_options(const PpoOptions& o) {
   return loss;
 }
 
+void set_learning_rate(torch::optim::Optimizer& optimizer, double lr) {
+  for (auto& group : optimizer.param_groups())
+    static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
+}
+
+double learning_rate(torch::optim::Optimizer& optimizer) {
+  return static_cast<torch::optim::AdamOptions&>(optimizer.param_groups().front().options()).lr();
+}
+
 PpoStepOptions ppo_step_options(const PpoOptions& o, int64_t env_steps) {
   PpoStepOptions step;
   step.entropy_coef = entropy_coef_at(o, env_steps);

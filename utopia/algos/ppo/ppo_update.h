@@ -51,6 +51,9 @@ struct PpoUpdateOptions {
 };
 
 PpoLossOptions ppo_loss_options(const PpoOptions& options);
+// Every parameter group's Adam learning rate, and the first group's.
+void set_learning_rate(torch::optim::Optimizer& optimizer, double lr);
+double learning_rate(torch::optim::Optimizer& optimizer);
 // The entropy coefficient is the schedule's at `env_steps` (entropy_coef_at).
 PpoStepOptions ppo_step_options(const PpoOptions& options, int64_t env_steps);
 
