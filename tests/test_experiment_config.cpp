@@ -101,6 +101,10 @@ TEST_CASE("bad experiment files are refused with a message naming the key", "[ru
       {"unknown advantage scale",
        with(R"({"algo": {"name": "dreamer_ma", "behaviour": {"advantage_scale": "std"}}})"),
        {"\"algo.behaviour.advantage_scale\"", "batch_std"}},
+      {"advantage floor without the standardisation",
+       with(
+           R"({"algo": {"name": "utopia", "behaviour": {"advantage_scale": "return_range", "advantage_min_std": 1}}})"),
+       {"algo.behaviour.advantage_min_std", "batch_std"}},
       {"flag of the wrong type",
        with(R"({"algo": {"double_q": 1}})"),
        {"\"algo.double_q\"", "true or false"}},

@@ -207,6 +207,22 @@ TEST_CASE("the return scale: a moving 5-95 percentile spread, never below 1", "[
   REQUIRE(small.divisor() == 1.0);
 }
 
+TEST_CASE("the advantages' standardisation and its floor on the spread", "[algos][ppo]") {
+  // 1, 2, 3 where the mask is 1 (mean 2, std sqrt(2/3)); the masked 100 is never counted.
+  auto x = torch::tensor({1.0f, 2.0f, 3.0f, 100.0f});
+  auto mask = torch::tensor({1.0f, 1.0f, 1.0f, 0.0f});
+  const double std = std::sqrt(2.0 / 3.0);
+  auto plain = algos::masked_normalize(x, mask);
+  REQUIRE(plain[0].item<float>() == Approx(-1.0 / (std + 1e-5)));
+  REQUIRE(plain[2].item<float>() == Approx(1.0 / (std + 1e-5)));
+  // A floor below the spread changes nothing; above it, the batch keeps its own scale.
+  REQUIRE(torch::equal(algos::masked_normalize(x, mask, nullptr, 0.5), plain));
+  auto floored = algos::masked_normalize(x, mask, nullptr, 2.0);
+  REQUIRE(floored[0].item<float>() == Approx(-1.0 / (2.0 + 1e-5)));
+  REQUIRE(floored[1].item<float>() == Approx(0.0).margin(1e-7));
+  REQUIRE(floored[2].item<float>() == Approx(1.0 / (2.0 + 1e-5)));
+}
+
 TEST_CASE("PPO's target_kl stops the update before the step that would pass it", "[algos][ppo]") {
   // A fixed batch of 12 one-agent steps, old log-probabilities those of the starting
   // policy (the first step's KL is exactly 0), a large learning rate so the KL grows.

@@ -538,7 +538,8 @@ ModelBased::ValueTargets ModelBased::value_targets(const torch::Tensor& raw_valu
     return_scale_.update(t.raw_returns, alive, group_);
     t.advantages = advantages / return_scale_.divisor();
   } else {
-    t.advantages = masked_normalize(advantages, alive, group_);
+    t.advantages =
+        masked_normalize(advantages, alive, group_, options_.behaviour.advantage_min_std);
   }
   return t;
 }

@@ -129,6 +129,11 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   p.advantage_scale = b.enum_choice(
       "advantage_scale", p.advantage_scale,
       {{"batch_std", AdvantageScale::batch_std}, {"return_range", AdvantageScale::return_range}});
+  p.advantage_min_std = b.real("advantage_min_std", p.advantage_min_std, 0.0, 1e6);
+  if (p.advantage_min_std > 0 && p.advantage_scale != AdvantageScale::batch_std)
+    throw ConfigError(b.key_path("advantage_min_std") +
+                      ": a floor on the batch's standard deviation, so it needs "
+                      "advantage_scale \"batch_std\"");
   p.actor_input =
       b.enum_choice("actor_input", p.actor_input,
                     {{"purified", ActorInput::purified}, {"decoded", ActorInput::decoded}});

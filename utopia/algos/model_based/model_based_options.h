@@ -166,6 +166,10 @@ struct BehaviourConfig {
   double avail_threshold = 0.5;  // predicted availability above this is available
   // Imagination's and the real update's advantages (one scale, updated by both).
   AdvantageScale advantage_scale = AdvantageScale::batch_std;
+  // With batch_std: the standardisation divides by max(std, this), in the returns' units,
+  // so a batch without signal (the critic's noise alone) is not scaled up to unit steps.
+  // 0: plain standardisation.
+  double advantage_min_std = 0;
   ActorInput actor_input = ActorInput::purified;
   PurifyNoise greedy_noise = PurifyNoise::sampled;
   PurifyNoise explore_noise = PurifyNoise::sampled;

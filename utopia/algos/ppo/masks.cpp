@@ -17,12 +17,15 @@ torch::Tensor masked_log_softmax(const torch::Tensor& logits, const torch::Tenso
 }
 
 torch::Tensor masked_normalize(const torch::Tensor& x, const torch::Tensor& mask,
-                               distributed::Group* group) {
+                               distributed::Group* group, double min_std) {
+  auto floored = [min_std](const torch::Tensor& std) {
+    return min_std > 0 ? std.clamp_min(min_std) : std;
+  };
   if (group == nullptr) {
     auto count = mask.sum().clamp_min(1.0);
     auto mean = (x * mask).sum() / count;
     auto var = ((x - mean) * mask).pow(2).sum() / count;
-    return (x - mean) / (var.sqrt() + 1e-5);
+    return (x - mean) / (floored(var.sqrt()) + 1e-5);
   }
   // The same two passes over the union of the ranks' elements, in float64 for the sums.
   std::vector<torch::Tensor> sums = {
@@ -33,7 +36,7 @@ torch::Tensor masked_normalize(const torch::Tensor& x, const torch::Tensor& mask
   std::vector<torch::Tensor> squares = {((x - mean) * mask).pow(2).sum().to(torch::kFloat64)};
   group->allreduce_sum(squares);
   auto var = (squares[0] / count).to(x.scalar_type());
-  return (x - mean) / (var.sqrt() + 1e-5);
+  return (x - mean) / (floored(var.sqrt()) + 1e-5);
 }
 
 }  // namespace utopia::algos

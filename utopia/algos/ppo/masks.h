@@ -20,10 +20,11 @@ torch::Tensor active_agent_mask(const torch::Tensor& avail);
 // log_softmax over the last dimension with `unavailable` (bool, same shape) masked out.
 torch::Tensor masked_log_softmax(const torch::Tensor& logits, const torch::Tensor& unavailable);
 
-// (x - mean) / (std + 1e-5), mean and std over the elements where mask is 1 (PPO's
-// advantage normalisation over active agent-steps). With a group, mean and std are those
-// of all its ranks' elements together.
+// (x - mean) / (max(std, min_std) + 1e-5), mean and std over the elements where mask is 1
+// (PPO's advantage normalisation over active agent-steps). With a group, mean and std are
+// those of all its ranks' elements together. A floor min_std > 0 keeps a batch whose
+// spread is below it from being scaled up (0: none, the plain standardisation).
 torch::Tensor masked_normalize(const torch::Tensor& x, const torch::Tensor& mask,
-                               distributed::Group* group = nullptr);
+                               distributed::Group* group = nullptr, double min_std = 0.0);
 
 }  // namespace utopia::algos
