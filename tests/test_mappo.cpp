@@ -10,6 +10,7 @@
 #include "modules/policy_net.h"
 #include "modules/value_normalizer.h"
 #include "resume_check.h"
+#include "schedule_check.h"
 #include "utopia/algos/mappo/chunking.h"
 #include "utopia/algos/mappo/mappo.h"
 #include "utopia/algos/ppo/gae.h"
@@ -336,22 +337,7 @@ TEST_CASE("MAPPO's linear schedule lowers both learning rates to 0 at its end", 
   quiet.quiet = true;
   REQUIRE(runner::train(x, dir, quiet).finished);
   auto rows = read_metrics_jsonl((fs::path(dir) / "metrics.jsonl").string());
-  double previous_steps = 0;
-  int checked = 0;
-  for (const auto& row : rows) {
-    const double steps = row.at("env_steps");
-    if (row.count("losses/actor_lr")) {
-      // Each update in the row ran at an env step in (previous row, this row].
-      const double lr = row.at("losses/actor_lr");
-      INFO("env steps " << steps);
-      REQUIRE(lr <= 1e-3 * std::max(0.0, 1.0 - previous_steps / 800) + 1e-12);
-      REQUIRE(lr >= 1e-3 * std::max(0.0, 1.0 - steps / 800) - 1e-12);
-      if (previous_steps >= 800) REQUIRE(lr == 0.0);
-      ++checked;
-    }
-    previous_steps = steps;
-  }
-  REQUIRE(checked >= 5);
+  REQUIRE(test::check_linear_lr_rows(rows, "losses/actor_lr", 1e-3, 800) >= 5);
 }
 
 TEST_CASE("dead agents (only the no-op available) are masked out", "[algos][mappo]") {

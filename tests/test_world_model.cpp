@@ -12,6 +12,7 @@
 #include "modules/rssm.h"
 #include "modules/two_hot.h"
 #include "resume_check.h"
+#include "schedule_check.h"
 #include "utopia/algos/model_based/imagination.h"
 #include "utopia/algos/model_based/model_based.h"
 #include "utopia/core/errors.h"
@@ -319,22 +320,8 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
       }
       REQUIRE(log_points >= 3);
       REQUIRE(fewest_steps < 4);  // the target stopped updates
-      // Each phase in a row ran at an env step in (previous row, this row]; the default
-      // behaviour.lr is 5e-4.
-      double previous_steps = 0;
-      int scheduled = 0;
-      for (const auto& row : c.full_rows) {
-        const double steps = row.at("env_steps"), lr = row.at("behaviour/actor_lr");
-        if (!std::isnan(lr)) {
-          INFO("env steps " << steps);
-          REQUIRE(lr <= 5e-4 * std::max(0.0, 1.0 - previous_steps / 350) + 1e-12);
-          REQUIRE(lr >= 5e-4 * std::max(0.0, 1.0 - steps / 350) - 1e-12);
-          if (previous_steps >= 350) REQUIRE(lr == 0.0);
-          ++scheduled;
-        }
-        previous_steps = steps;
-      }
-      REQUIRE(scheduled >= 3);
+      // The learning rates' decay (the default behaviour.lr is 5e-4).
+      REQUIRE(test::check_linear_lr_rows(c.full_rows, "behaviour/actor_lr", 5e-4, 350) >= 3);
     }
     REQUIRE(c.full_finished);
     REQUIRE(c.stopped_early);
