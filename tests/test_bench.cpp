@@ -96,6 +96,9 @@ TEST_CASE("bad suite files name the key and the file", "[bench]") {
   REQUIRE_THAT(e, Catch::Contains("unknown config key \"entriez\"") &&
                       Catch::Contains("did you mean \"entries\"") &&
                       Catch::Contains("suite_unknown_key.json"));
+  e = error_of(write_suite("suite_not_json.json", R"({"entries": [)"));
+  REQUIRE_THAT(e, Catch::Contains("suite file \"") && Catch::Contains("suite_not_json.json") &&
+                      Catch::Contains("is not valid JSON"));
   e = error_of(write_suite("suite_empty.json", R"({"entries": [], "presets": {"quick": {}}})"));
   REQUIRE_THAT(e, Catch::Contains("\"entries\" is missing or empty: the grid has no cells"));
   e = error_of(write_suite("suite_missing.json", R"({"entries": [{"label": "A",

@@ -116,7 +116,7 @@ Suite load_suite(const std::string& path, const std::vector<std::string>& sets,
   suite.path = path;
   suite.preset = preset_name;
   try {
-    json input = load_experiment_file(path);
+    json input = load_experiment_file(path, "suite file");
     for (const auto& s : sets) apply_override(input, s);
     json resolved = json::object();
     ConfigReader root(input, resolved, "");

@@ -14,18 +14,18 @@ using nlohmann::json;
 
 namespace {
 
-json read_json(const fs::path& path) {
+json read_json(const fs::path& path, const std::string& kind) {
   std::ifstream in(path);
-  if (!in) throw ConfigError(fmt::format("cannot open experiment file \"{}\".", path.string()));
+  if (!in) throw ConfigError(fmt::format("cannot open {} \"{}\".", kind, path.string()));
   if (fs::is_directory(path))
     throw ConfigError(
-        fmt::format("experiment file \"{}\" is a directory, not a JSON file.", path.string()));
+        fmt::format("{} \"{}\" is a directory, not a JSON file.", kind, path.string()));
   // Nesting is capped: a value thousands of levels deep would overflow the stack of the
   // recursive code that reads, copies and prints JSON.
   constexpr int kMaxDepth = 64;
   auto depth_cap = [&](int depth, json::parse_event_t, json&) {
     if (depth > kMaxDepth)
-      throw ConfigError(fmt::format("experiment file \"{}\" nests values more than {} levels deep.",
+      throw ConfigError(fmt::format("{} \"{}\" nests values more than {} levels deep.", kind,
                                     path.string(), kMaxDepth));
     return true;
   };
@@ -33,21 +33,21 @@ json read_json(const fs::path& path) {
     return json::parse(in, depth_cap);
   } catch (const json::exception& e) {  // parse errors and out-of-range numbers (1e400)
     throw ConfigError(
-        fmt::format("experiment file \"{}\" is not valid JSON: {}", path.string(), e.what()));
+        fmt::format("{} \"{}\" is not valid JSON: {}", kind, path.string(), e.what()));
   }
 }
 
-json load_recursive(const fs::path& path, std::vector<fs::path>& chain) {
+json load_recursive(const fs::path& path, const std::string& kind, std::vector<fs::path>& chain) {
   fs::path canonical = fs::weakly_canonical(path);
   for (const auto& p : chain)
     if (p == canonical)
       throw ConfigError(
-          fmt::format("experiment file \"{}\" extends itself through a cycle.", path.string()));
+          fmt::format("{} \"{}\" extends itself through a cycle.", kind, path.string()));
   chain.push_back(canonical);
-  json config = read_json(path);
+  json config = read_json(path, kind);
   if (!config.is_object())
-    throw ConfigError(fmt::format(
-        "experiment file \"{}\" must hold a JSON object at the top level.", path.string()));
+    throw ConfigError(
+        fmt::format("{} \"{}\" must hold a JSON object at the top level.", kind, path.string()));
   if (auto it = config.find("extends"); it != config.end()) {
     if (!it->is_string())
       throw ConfigError(fmt::format("config key \"extends\" in \"{}\" must be a file path string.",
@@ -58,7 +58,7 @@ json load_recursive(const fs::path& path, std::vector<fs::path>& chain) {
           fmt::format("config key \"extends\" in \"{}\" names \"{}\", which does not exist.",
                       path.string(), parent_path.string()));
     config.erase(it);
-    json parent = load_recursive(parent_path, chain);
+    json parent = load_recursive(parent_path, kind, chain);
     merge_into(parent, config);
     config = std::move(parent);
   }
@@ -78,9 +78,9 @@ void merge_into(json& base, const json& overrides) {
   }
 }
 
-json load_experiment_file(const std::string& path) {
+json load_experiment_file(const std::string& path, const std::string& kind) {
   std::vector<fs::path> chain;
-  return load_recursive(path, chain);
+  return load_recursive(path, kind, chain);
 }
 
 void apply_override(json& config, const std::string& assignment) {

@@ -11,7 +11,9 @@ namespace utopia {
 // Reads `path` and, recursively, the files its `extends` key names (relative to the
 // file that names them). Child values override parent values; objects merge key by
 // key, anything else (arrays included) is replaced whole. The result has no `extends`.
-nlohmann::json load_experiment_file(const std::string& path);
+// `kind` names the file in errors ("suite file" for a benchmark suite).
+nlohmann::json load_experiment_file(const std::string& path,
+                                    const std::string& kind = "experiment file");
 
 // Applies "a.b.c=VALUE": VALUE is parsed as JSON, and taken as a plain string when it
 // is not valid JSON (so --set env.name=mmdp works). Missing objects on the path are
