@@ -140,6 +140,7 @@ add_library(utopia_lib STATIC
   utopia/runner/compute_info.cpp
   utopia/runner/inspect_filter.cpp
   utopia/runner/evaluate.cpp
+  utopia/runner/evaluate_checkpoints.cpp
   utopia/runner/run_dir.cpp
   utopia/runner/render.cpp
   utopia/bench/suite.cpp

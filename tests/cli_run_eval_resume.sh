@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# utopia run, eval, resume --env-steps (and --checkpoint-interval), and refusal of a corrupted checkpoint.
+# utopia run, eval (one checkpoint and all), resume --env-steps (and --checkpoint-interval), and
+# refusal of a corrupted checkpoint.
 set -euo pipefail
 utopia=$1 experiment=$2 dir=$3
 rm -rf "$dir"
@@ -56,6 +57,37 @@ d, n = sys.argv[1], int(sys.argv[2])
 assert json.load(open(d + "/summary.json"))["episodes"] == n
 assert json.load(open(d + "/config.json"))["train"]["episodes"] == n
 PY
+# eval --checkpoint all: one row per checkpoint, oldest first, each what eval of that file
+# prints; the CSV holds the same rows. --csv needs "all" and a writable directory (exit 2).
+"$utopia" eval "$dir" --checkpoint all --episodes 2 --csv "$dir.sweep.csv" > "$dir.sweep.txt" 2>&1 \
+  || fail "eval --checkpoint all exited $?: $(cat "$dir.sweep.txt")"
+for f in "$dir"/checkpoints/ckpt-*.utck; do
+  "$utopia" eval "$dir" --checkpoint "$f" --episodes 2 > "$dir.one.txt" 2>&1 || fail "eval $f exited $?"
+  awk '$1 == "return" {print $2}' "$dir.one.txt"
+done > "$dir.single_returns.txt"
+python3 - "$dir" <<'PY' || fail "eval --checkpoint all disagrees with single evaluations"
+import csv, os, sys
+d = sys.argv[1]
+files = sorted(f for f in os.listdir(d + "/checkpoints") if f.startswith("ckpt-") and f.endswith(".utck"))
+rows = list(csv.DictReader(open(d + ".sweep.csv")))
+assert [r["checkpoint"] for r in rows] == files, (rows, files)
+assert [int(r["env_steps"]) for r in rows] == [int(f[5:-5]) for f in files]
+single = [float(x) for x in open(d + ".single_returns.txt").read().split()]
+assert [round(float(r["return_mean"]), 3) for r in rows] == single, (rows, single)
+assert all(r["episodes"] == "2" and r["win_rate"] == "" and r["end_step_mean"] != "" for r in rows)
+printed = [l.split() for l in open(d + ".sweep.txt") if l.split() and l.split()[0].isdigit()]
+assert [int(p[0]) for p in printed] == [int(r["env_steps"]) for r in rows], printed
+PY
+set +e
+"$utopia" eval "$dir" --csv "$dir.one.csv" > "$dir.csv_one.txt" 2>&1
+code=$?
+"$utopia" eval "$dir" --checkpoint all --csv "$dir.missing/table.csv" > "$dir.csv_missing.txt" 2>&1
+code_missing=$?
+set -e
+[ "$code" = 2 ] && grep -q "needs --checkpoint all" "$dir.csv_one.txt" || fail "--csv without all: exit $code"
+[ "$code_missing" = 2 ] && grep -q "does not exist or is not writable" "$dir.csv_missing.txt" \
+  || fail "--csv into a missing directory: exit $code_missing: $(cat "$dir.csv_missing.txt")"
+
 # A refused resume changes nothing on disk: config.json keeps its bytes.
 cp "$dir/config.json" "$dir.config.before"
 

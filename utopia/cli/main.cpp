@@ -1,6 +1,8 @@
 // The `utopia` command. Exit codes (utopia/core/stop_signal.h, README): 0 success, 2 bad
 // input (config, arguments, checkpoint), 1 failure, 130 stopped by a signal in good
 // order (resumable), 3 stopped at once by a second signal.
+#include <unistd.h>
+
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -21,6 +23,7 @@
 #include "utopia/core/config.h"
 #include "utopia/core/errors.h"
 #include "utopia/core/experiment_file.h"
+#include "utopia/core/file_io.h"
 #include "utopia/core/progress.h"
 #include "utopia/core/rng.h"
 #include "utopia/core/stop_signal.h"
@@ -28,6 +31,7 @@
 #include "utopia/distributed/local_launch.h"
 #include "utopia/runner/checkpoint.h"
 #include "utopia/runner/evaluate.h"
+#include "utopia/runner/evaluate_checkpoints.h"
 #include "utopia/runner/experiment.h"
 #include "utopia/runner/inspect_filter.h"
 #include "utopia/runner/load_run.h"
@@ -208,8 +212,52 @@ int cmd_resume(const std::string& run_dir, const ResumeChanges& changes, bool qu
                          !options.group || options.group->rank() == 0);
 }
 
+// `utopia eval --checkpoint all`: one row per checkpoint as each finishes, and the table
+// rewritten to `csv_path` after each, so a stop keeps the rows already evaluated.
+int cmd_eval_every_checkpoint(const std::string& run_dir, std::optional<int> episodes,
+                              const std::vector<std::string>& acting_sets,
+                              const std::string& csv_path) {
+  const runner::Experiment x = runner::experiment_of_run(run_dir);
+  std::printf("greedy evaluation of %s (%s on %s), every checkpoint of %s\n", x.name.c_str(),
+              x.algo_name.c_str(), x.env_name.c_str(), run_dir.c_str());
+  for (const auto& set : acting_sets) std::printf("  %-16s %s\n", "set", set.c_str());
+  std::printf("  %-16s %d\n", "episodes", episodes.value_or(x.eval.episodes));
+  std::printf("  %12s  %18s  %8s  %8s  %8s\n", "env steps", "return", "win rate", "end step",
+              "length");
+  std::fflush(stdout);
+  // A table that could not be written fails before any evaluation (an existing table is
+  // replaced only once the first row is in).
+  if (!csv_path.empty()) {
+    const std::filesystem::path dir = std::filesystem::absolute(csv_path).parent_path();
+    if (!std::filesystem::is_directory(dir) || ::access(dir.c_str(), W_OK) != 0)
+      throw UserError(
+          fmt::format("--csv {}: the directory \"{}\" does not exist or is not writable.", csv_path,
+                      dir.string()));
+  }
+  auto optional_field = [](const std::optional<double>& v, const char* format) {
+    return v ? fmt::format(format, *v) : std::string("n/a");
+  };
+  runner::evaluate_every_checkpoint(
+      run_dir, episodes, acting_sets, [&](const std::vector<runner::CheckpointEvaluation>& rows) {
+        const runner::CheckpointEvaluation& row = rows.back();
+        const runner::EvalResult& r = row.result;
+        std::printf("  %12lld  %18s  %8s  %8s  %8.2f\n", static_cast<long long>(row.env_steps),
+                    fmt::format("{:.3f} ± {:.3f}", r.return_mean, r.return_std).c_str(),
+                    optional_field(r.win_rate, "{:.3f}").c_str(),
+                    optional_field(r.end_step_mean, "{:.2f}").c_str(), r.length_mean);
+        std::fflush(stdout);
+        if (!csv_path.empty())
+          write_file_atomically(csv_path, runner::checkpoint_evaluations_csv(rows));
+      });
+  if (!csv_path.empty()) std::printf("  %-16s %s\n", "table", csv_path.c_str());
+  return 0;
+}
+
 int cmd_eval(const std::string& run_dir, std::optional<int> episodes, const std::string& which,
-             const std::vector<std::string>& acting_sets) {
+             const std::vector<std::string>& acting_sets, const std::string& csv_path) {
+  if (which == "all") return cmd_eval_every_checkpoint(run_dir, episodes, acting_sets, csv_path);
+  if (!csv_path.empty())
+    throw UserError("--csv writes the table of every checkpoint: it needs --checkpoint all.");
   runner::LoadedRun run = runner::load_run(run_dir, which, acting_sets);
   const runner::Experiment& x = run.experiment;
   auto& algorithm = run.algorithm;
@@ -527,7 +575,10 @@ int main(int argc, char** argv) {
   eval->add_option("run_dir", run_dir, "run directory")->required();
   eval->add_option("--episodes", episodes, "episodes (default: the config's eval.episodes)")
       ->check(CLI::Range(1, 1 << 30));
-  eval->add_option("--checkpoint", which, "latest, or a checkpoint file");
+  eval->add_option("--checkpoint", which,
+                   "latest, a checkpoint file, or all (every checkpoint, oldest first)");
+  std::string eval_csv;
+  eval->add_option("--csv", eval_csv, "with --checkpoint all: write the table to this CSV file");
   std::vector<std::string> eval_sets;
   eval->add_option("--set", eval_sets,
                    fmt::format("set a key of how the policy acts: PATH=VALUE (one of: {})",
@@ -654,7 +705,7 @@ int main(int argc, char** argv) {
       return launch_local_ranks(dist, argc, argv);
     if (run->parsed()) return cmd_run(file, sets, seed, out, quiet, dist);
     if (resume->parsed()) return cmd_resume(run_dir, resume_changes, quiet, dist);
-    if (eval->parsed()) return cmd_eval(run_dir, episodes, which, eval_sets);
+    if (eval->parsed()) return cmd_eval(run_dir, episodes, which, eval_sets, eval_csv);
     if (digest->parsed()) return cmd_digest(run_dir, which);
     if (list->parsed()) return cmd_list();
     if (bench_cmd->parsed()) {
