@@ -178,8 +178,8 @@ def write_index(directory, metric, summary, figures, problem):
     if problem:
         parts.append("<p><b>No plots:</b> %s.</p>" % e(problem))
     columns = ["label", "group", "budget", "n", "mean", "std", "iqm", "iqm_ci_low",
-               "iqm_ci_high", "reached", "median_steps_to_threshold", "mean_wall_seconds",
-               "mean_sps"]
+               "iqm_ci_high", "reached", "median_steps_to_threshold", "worst_after_threshold",
+               "mean_wall_seconds", "mean_sps"]
     parts.append("<h2>Summary</h2><table><tr>%s</tr>" % "".join("<th>%s</th>" % e(c)
                                                             for c in columns))
     for r in summary:

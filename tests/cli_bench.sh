@@ -10,7 +10,7 @@ rm -rf "$dir" "$dir".*
 mkdir -p "$dir"
 fail() { echo "FAILED: $*" >&2; exit 1; }
 # results.csv without the timing columns (wall_seconds, sps).
-values() { cut -d, -f1-8,11- "$1/results.csv"; }
+values() { cut -d, -f1-9,12- "$1/results.csv"; }
 
 # 1. Uninterrupted.
 "$utopia" bench "$suite" --preset full --jobs 2 --out "$dir/whole" --quiet > "$dir.whole.txt" 2>&1 ||
@@ -55,7 +55,7 @@ after=$(for f in $(cat "$dir.finished"); do stat -c '%n %.9Y' "$f"; done)
 [ "$before" = "$after" ] || fail "a finished cell was rerun"
 diff <(values "$dir/whole") <(values "$dir/parts") > "$dir.diff" ||
   fail "the resumed suite's results differ: $(head "$dir.diff")"
-diff <(cut -d, -f1-11 "$dir/whole/summary.csv") <(cut -d, -f1-11 "$dir/parts/summary.csv") \
+diff <(cut -d, -f1-12 "$dir/whole/summary.csv") <(cut -d, -f1-12 "$dir/parts/summary.csv") \
   > /dev/null || fail "summary.csv differs"
 
 # 3. A cell that fails: recorded with its exit code and error; the others finish.

@@ -172,3 +172,20 @@ TEST_CASE("steps to a threshold on hand-made curves", "[bench]") {
   REQUIRE(bench::steps_to_threshold(end_steps, 5, false) == 600);
   REQUIRE_FALSE(bench::steps_to_threshold({}, 5, false).has_value());
 }
+
+TEST_CASE("the worst evaluation after first reaching a threshold", "[bench]") {
+  // Reaches 0.9 at 10K, then dips to 0.28 at 25K and recovers.
+  const std::vector<std::pair<int64_t, double>> dipping = {
+      {5000, 0.0}, {10000, 0.97}, {15000, 0.91}, {20000, 1.0}, {25000, 0.28}, {30000, 1.0}};
+  REQUIRE(bench::worst_after_threshold(dipping, 0.9, true) == 0.28);
+  // Up to a budget: the points past it do not count (20K holds 1.0, 15K 0.91).
+  REQUIRE(bench::worst_after_threshold(dipping, 0.9, true, 20000) == 0.91);
+  // The point that first reaches it does not count, so a curve that ends there has none.
+  REQUIRE_FALSE(bench::worst_after_threshold(dipping, 0.9, true, 10000).has_value());
+  REQUIRE_FALSE(bench::worst_after_threshold(dipping, 1.01, true).has_value());
+  // Lower is better: the highest end step after the first 5.
+  const std::vector<std::pair<int64_t, double>> end_steps = {
+      {200, 20}, {400, 5}, {600, 7}, {800, 5}};
+  REQUIRE(bench::worst_after_threshold(end_steps, 5, false) == 7);
+  REQUIRE_FALSE(bench::worst_after_threshold({}, 5, false).has_value());
+}

@@ -19,12 +19,12 @@ try:
 except ImportError:
     HAVE_MATPLOTLIB = False
 
-RESULTS = """cell,label,group,seed,budget,env_steps,value,steps_to_threshold,wall_seconds,sps,finished,dir
-A/seed1,A,map=3m,1,final,300,0.5,200,1.0,300,true,runs/A/map=3m/seed1
-A/seed2,A,map=3m,2,final,302,0.7,100,1.0,302,true,runs/A/map=3m/seed2
+RESULTS = """cell,label,group,seed,budget,env_steps,value,steps_to_threshold,worst_after_threshold,wall_seconds,sps,finished,dir
+A/seed1,A,map=3m,1,final,300,0.5,200,0.5,1.0,300,true,runs/A/map=3m/seed1
+A/seed2,A,map=3m,2,final,302,0.7,100,0.6,1.0,302,true,runs/A/map=3m/seed2
 """
-SUMMARY = """label,group,budget,n,mean,std,iqm,iqm_ci_low,iqm_ci_high,reached,median_steps_to_threshold,mean_wall_seconds,mean_sps
-A,map=3m,final,2,0.6,0.141421,0.6,0.5,0.7,2/2,150,1.0,301
+SUMMARY = """label,group,budget,n,mean,std,iqm,iqm_ci_low,iqm_ci_high,reached,median_steps_to_threshold,worst_after_threshold,mean_wall_seconds,mean_sps
+A,map=3m,final,2,0.6,0.141421,0.6,0.5,0.7,2/2,150,0.5,1.0,301
 """
 CURVES = {"runs/A/map=3m/seed1": [(100, 0.1), (200, 0.4), (300, 0.5)],
           "runs/A/map=3m/seed2": [(102, 0.3), (201, 0.6), (302, 0.7)]}
@@ -77,6 +77,8 @@ class PlotTest(unittest.TestCase):
                 page = f.read()
             self.assertIn("No plots:", page)
             self.assertIn("<td>0.6</td>", page)
+            self.assertIn("<th>worst_after_threshold</th>", page)
+            self.assertIn("<td>150</td><td>0.5</td>", page)
 
 
 if __name__ == "__main__":

@@ -117,6 +117,15 @@ std::vector<double> reached_steps(const std::vector<std::optional<int64_t>>& per
   return steps;
 }
 
+// The worst of the seeds' values (the lowest when higher is better), with its seed.
+std::optional<std::pair<double, uint64_t>> worst_of(
+    const std::vector<std::pair<double, uint64_t>>& values, bool higher_is_better) {
+  std::optional<std::pair<double, uint64_t>> worst;
+  for (const auto& v : values)
+    if (!worst || (higher_is_better ? v.first < worst->first : v.first > worst->first)) worst = v;
+  return worst;
+}
+
 // "| label | g1 | g2 |\n|---|---|---|\n" (and `extra` more columns).
 std::string table_header(const std::vector<std::string>& groups, const std::string& extra = "") {
   std::string md = "| label |";
@@ -178,13 +187,17 @@ ReportResult write_report(const std::string& suite_dir) {
 
   // results.csv: one row per cell and budget.
   std::string csv =
-      "cell,label,group,seed,budget,env_steps,value,steps_to_threshold,wall_seconds,sps,"
-      "finished,dir\n";
+      "cell,label,group,seed,budget,env_steps,value,steps_to_threshold,worst_after_threshold,"
+      "wall_seconds,sps,finished,dir\n";
   // Scores per (label, budget) -> group -> seeds' values, in the suite's order.
   std::vector<std::string> labels, groups;
   std::map<std::string, std::map<std::string, std::map<int64_t, std::vector<double>>>> scores;
   std::map<std::string, std::map<std::string, std::vector<std::optional<int64_t>>>> reached;
   std::map<std::string, std::map<std::string, std::vector<double>>> walls, rates;
+  // The worst evaluation after the threshold, per (label, group, budget): (value, seed).
+  using SeedValues = std::vector<std::pair<double, uint64_t>>;
+  std::map<std::string, std::map<std::string, std::map<int64_t, SeedValues>>> worst_after;
+  std::map<std::string, std::map<std::string, SeedValues>> worst_after_all;
   for (const CellData& c : cells) {
     const std::string label = c.record.at("label").get<std::string>();
     const std::string group = group_of(c.record);
@@ -194,17 +207,28 @@ ReportResult write_report(const std::string& suite_dir) {
     std::optional<int64_t> to_threshold;
     if (threshold) to_threshold = steps_to_threshold(c.threshold_curve, threshold_value, higher);
     reached[label][group].push_back(to_threshold);
+    const uint64_t seed = c.record.at("seed").get<uint64_t>();
+    if (threshold)
+      if (auto w = worst_after_threshold(c.threshold_curve, threshold_value, higher))
+        worst_after_all[label][group].emplace_back(*w, seed);
     walls[label][group].push_back(c.wall_seconds);
     rates[label][group].push_back(c.sps);
     for (int64_t b : budgets) {
       auto point = at_budget(c.curve, b);
       if (point) scores[label][group][b].push_back(point->second);
+      // Up to the evaluation that stands for the budget (the whole curve for "final").
+      std::optional<double> worst;
+      if (threshold && point)
+        worst = worst_after_threshold(c.threshold_curve, threshold_value, higher,
+                                      b == 0 ? 0 : point->first);
+      if (worst) worst_after[label][group][b].emplace_back(*worst, seed);
       csv += fmt::format(
-          "{},{},{},{},{},{},{},{},{},{},{},{}\n", csv_field(c.record.at("id").get<std::string>()),
-          csv_field(label), csv_field(group), c.record.at("seed").get<uint64_t>(), budget_name(b),
-          point ? std::to_string(point->first) : "", point ? num(point->second, "{:.6g}") : "",
-          to_threshold ? std::to_string(*to_threshold) : "", num(c.wall_seconds, "{:.1f}"),
-          num(c.sps, "{:.1f}"), c.finished ? "true" : "false",
+          "{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+          csv_field(c.record.at("id").get<std::string>()), csv_field(label), csv_field(group), seed,
+          budget_name(b), point ? std::to_string(point->first) : "",
+          point ? num(point->second, "{:.6g}") : "",
+          to_threshold ? std::to_string(*to_threshold) : "", worst ? num(*worst, "{:.6g}") : "",
+          num(c.wall_seconds, "{:.1f}"), num(c.sps, "{:.1f}"), c.finished ? "true" : "false",
           csv_field(c.record.at("dir").get<std::string>()));
     }
   }
@@ -212,7 +236,7 @@ ReportResult write_report(const std::string& suite_dir) {
   // summary.csv and results.md.
   std::string summary =
       "label,group,budget,n,mean,std,iqm,iqm_ci_low,iqm_ci_high,reached,"
-      "median_steps_to_threshold,mean_wall_seconds,mean_sps\n";
+      "median_steps_to_threshold,worst_after_threshold,mean_wall_seconds,mean_sps\n";
   std::string md = fmt::format(
       "# {}\n\n{}\n\nPreset `{}`; metric `{}` ({} is better); IQM with "
       "a 95% stratified-bootstrap interval ({} resamples), mean ± "
@@ -241,13 +265,16 @@ ReportResult write_report(const std::string& suite_dir) {
                           num(mean(x)), num(standard_deviation(x)), x.size());
         const auto& r = reached[label][g];
         const std::vector<double> steps = reached_steps(r);
+        const std::optional<std::pair<double, uint64_t>> worst =
+            worst_of(worst_after[label][g][b], higher);
         summary += fmt::format(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{}\n", csv_field(label), csv_field(g),
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n", csv_field(label), csv_field(g),
             budget_name(b), x.size(), num(mean(x), "{:.6g}"), num(standard_deviation(x), "{:.6g}"),
             num(iqm, "{:.6g}"), num(ci.low, "{:.6g}"), num(ci.high, "{:.6g}"),
             threshold ? fmt::format("{}/{}", steps.size(), r.size()) : "",
             steps.empty() ? "" : num(percentile(steps, 50), "{:.0f}"),
-            num(mean(walls[label][g]), "{:.1f}"), num(mean(rates[label][g]), "{:.1f}"));
+            worst ? num(worst->first, "{:.6g}") : "", num(mean(walls[label][g]), "{:.1f}"),
+            num(mean(rates[label][g]), "{:.1f}"));
       }
       if (aggregate) {
         if (tasks.size() == groups.size()) {
@@ -265,8 +292,9 @@ ReportResult write_report(const std::string& suite_dir) {
   }
   if (threshold) {
     md += fmt::format(
-        "\n## env steps to {} {} {}\n\nSeeds that reached it, and the median of "
-        "their first evaluation at it.\n\n",
+        "\n## env steps to {} {} {}\n\nSeeds that reached it, the median of "
+        "their first evaluation at it, and the worst evaluation after it over those seeds "
+        "(with its seed).\n\n",
         threshold_metric, higher ? ">=" : "<=", threshold_value);
     md += table_header(groups);
     for (const auto& label : labels) {
@@ -274,11 +302,15 @@ ReportResult write_report(const std::string& suite_dir) {
       for (const auto& g : groups) {
         const auto& r = reached[label][g];
         const std::vector<double> steps = reached_steps(r);
+        const auto worst = worst_of(worst_after_all[label][g], higher);
         md += r.empty()
                   ? " n/a |"
                   : fmt::format(
-                        " {}/{}{} |", steps.size(), r.size(),
-                        steps.empty() ? "" : ", median " + num(percentile(steps, 50), "{:.0f}"));
+                        " {}/{}{}{} |", steps.size(), r.size(),
+                        steps.empty() ? "" : ", median " + num(percentile(steps, 50), "{:.0f}"),
+                        worst ? fmt::format("; worst after it {} (seed {})", num(worst->first),
+                                            worst->second)
+                              : "");
       }
       md += "\n";
     }

@@ -71,4 +71,19 @@ std::optional<int64_t> steps_to_threshold(const std::vector<std::pair<int64_t, d
   return std::nullopt;
 }
 
+std::optional<double> worst_after_threshold(const std::vector<std::pair<int64_t, double>>& curve,
+                                            double threshold, bool higher_is_better,
+                                            int64_t up_to) {
+  auto reaches = [&](double v) { return higher_is_better ? v >= threshold : v <= threshold; };
+  auto worse = [&](double v, double than) { return higher_is_better ? v < than : v > than; };
+  size_t first = 0;
+  while (first < curve.size() && !reaches(curve[first].second)) ++first;
+  std::optional<double> worst;
+  for (size_t i = first + 1; i < curve.size(); ++i) {
+    if (up_to != 0 && curve[i].first > up_to) break;
+    if (!worst || worse(curve[i].second, *worst)) worst = curve[i].second;
+  }
+  return worst;
+}
+
 }  // namespace utopia::bench

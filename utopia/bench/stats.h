@@ -41,4 +41,12 @@ Interval bootstrap_iqm_interval(const std::vector<std::vector<double>>& scores_p
 std::optional<int64_t> steps_to_threshold(const std::vector<std::pair<int64_t, double>>& curve,
                                           double threshold, bool higher_is_better);
 
+// The worst value after the curve first reaches `threshold` (the lowest when higher is
+// better, the highest otherwise) over the points that follow it up to env step `up_to`
+// (all of them when 0); none if it never reaches it or no point follows. A curve's
+// stability once learned: issue 16's "no evaluation below 0.7 after the first 0.9".
+std::optional<double> worst_after_threshold(const std::vector<std::pair<int64_t, double>>& curve,
+                                            double threshold, bool higher_is_better,
+                                            int64_t up_to = 0);
+
 }  // namespace utopia::bench
