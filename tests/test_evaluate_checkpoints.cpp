@@ -45,7 +45,7 @@ TEST_CASE("every checkpoint: oldest first, each row what a single evaluation giv
     CHECK(rows[i].result.end_step_mean == single.end_step_mean);
   }
 
-  // An acting-only key is accepted; a learned one is refused before any evaluation.
+  // A key the policy learned (not acting-only) is refused before any evaluation.
   REQUIRE_THROWS_AS(
       runner::evaluate_every_checkpoint(dir, 1, {"algo.lr=0.1"}, [&](const auto&) { FAIL(); }),
       UserError);

@@ -64,24 +64,34 @@ Interval bootstrap_iqm_interval(const std::vector<std::vector<double>>& scores_p
   return bootstrap_iqm_interval(scores_per_task, resamples, draw, level);
 }
 
+namespace {
+// The index of the first point that reaches `threshold`; curve.size() if none does.
+size_t first_at_threshold(const std::vector<std::pair<int64_t, double>>& curve, double threshold,
+                          bool higher_is_better) {
+  size_t i = 0;
+  while (i < curve.size() &&
+         !(higher_is_better ? curve[i].second >= threshold : curve[i].second <= threshold))
+    ++i;
+  return i;
+}
+}  // namespace
+
 std::optional<int64_t> steps_to_threshold(const std::vector<std::pair<int64_t, double>>& curve,
                                           double threshold, bool higher_is_better) {
-  for (const auto& [steps, value] : curve)
-    if (higher_is_better ? value >= threshold : value <= threshold) return steps;
-  return std::nullopt;
+  const size_t first = first_at_threshold(curve, threshold, higher_is_better);
+  if (first == curve.size()) return std::nullopt;
+  return curve[first].first;
 }
 
 std::optional<double> worst_after_threshold(const std::vector<std::pair<int64_t, double>>& curve,
                                             double threshold, bool higher_is_better,
                                             int64_t up_to) {
-  auto reaches = [&](double v) { return higher_is_better ? v >= threshold : v <= threshold; };
-  auto worse = [&](double v, double than) { return higher_is_better ? v < than : v > than; };
-  size_t first = 0;
-  while (first < curve.size() && !reaches(curve[first].second)) ++first;
   std::optional<double> worst;
-  for (size_t i = first + 1; i < curve.size(); ++i) {
+  for (size_t i = first_at_threshold(curve, threshold, higher_is_better) + 1; i < curve.size();
+       ++i) {
     if (up_to != 0 && curve[i].first > up_to) break;
-    if (!worst || worse(curve[i].second, *worst)) worst = curve[i].second;
+    const double v = curve[i].second;
+    if (!worst || (higher_is_better ? v < *worst : v > *worst)) worst = v;
   }
   return worst;
 }

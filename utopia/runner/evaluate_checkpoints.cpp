@@ -4,9 +4,8 @@
 
 #include <fmt/format.h>
 
-#include "utopia/core/checkpoint_file.h"
-#include "utopia/core/errors.h"
 #include "utopia/runner/load_run.h"
+#include "utopia/runner/run_dir.h"
 
 namespace utopia::runner {
 
@@ -14,12 +13,8 @@ std::vector<CheckpointEvaluation> evaluate_every_checkpoint(
     const std::string& run_dir, std::optional<int> episodes,
     const std::vector<std::string>& acting_overrides,
     const std::function<void(const std::vector<CheckpointEvaluation>&)>& after_each) {
-  const auto checkpoints =
-      list_checkpoints((std::filesystem::path(run_dir) / "checkpoints").string());
-  if (checkpoints.empty())
-    throw CheckpointError(fmt::format("run directory \"{}\" has no checkpoint.", run_dir));
   std::vector<CheckpointEvaluation> rows;
-  for (const CheckpointEntry& entry : checkpoints) {
+  for (const CheckpointEntry& entry : run_checkpoints(run_dir)) {
     // A fresh load per checkpoint: each row is exactly what `utopia eval --checkpoint` gives.
     LoadedRun run = load_run(run_dir, entry.path, acting_overrides);
     const Experiment& x = run.experiment;

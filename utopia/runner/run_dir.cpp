@@ -93,10 +93,14 @@ std::string resolve_checkpoint(const std::string& run_dir, const std::string& wh
       throw CheckpointError(fmt::format("checkpoint \"{}\" does not exist.", which));
     return which;
   }
+  return run_checkpoints(run_dir).back().path;
+}
+
+std::vector<CheckpointEntry> run_checkpoints(const std::string& run_dir) {
   auto all = list_checkpoints((fs::path(run_dir) / "checkpoints").string());
   if (all.empty())
     throw CheckpointError(fmt::format("run directory \"{}\" has no checkpoint.", run_dir));
-  return all.back().path;
+  return all;
 }
 
 }  // namespace utopia::runner

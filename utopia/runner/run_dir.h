@@ -3,8 +3,11 @@
 
 #include <optional>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
+
+#include "utopia/core/checkpoint_file.h"
 
 namespace utopia::runner {
 
@@ -30,6 +33,10 @@ class RunDirLock {
  private:
   int fd_ = -1;
 };
+
+// The checkpoints in `run_dir`/checkpoints, oldest first; throws CheckpointError when there
+// are none.
+std::vector<CheckpointEntry> run_checkpoints(const std::string& run_dir);
 
 // The checkpoint a `--checkpoint latest|PATH` option names in a run directory.
 std::string resolve_checkpoint(const std::string& run_dir, const std::string& which);
