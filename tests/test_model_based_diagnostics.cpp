@@ -331,6 +331,9 @@ TEST_CASE("behaviour.greedy_weights average: greedy acting uses the checkpointed
   };
   auto averaged = reloaded(algos::GreedyWeights::average);
   REQUIRE(greedy(run.runner, *averaged) == before);  // the checkpoint holds the average
+  // The actor's average alone: the live actor's flip is undone, as with the whole average.
+  auto actor_averaged = reloaded(algos::GreedyWeights::actor_average);
+  REQUIRE(greedy(run.runner, *actor_averaged) == before);
   auto live = reloaded(algos::GreedyWeights::current);
   const std::vector<int64_t> flipped = greedy(run.runner, *live);  // [E, T, N]
   for (size_t e = 0; e < 4; ++e)

@@ -98,3 +98,39 @@ TEST_CASE("WeightAverage: saved and loaded; a missing one restarts from the para
   WeightAverage mismatched({wider.get()});
   REQUIRE_THROWS_WITH(mismatched.load(archive, "avg"), Catch::Contains("shape 1x2"));
 }
+
+TEST_CASE("WeightAverage: a scope over some of the modules swaps theirs only",
+          "[algos][weight_average]") {
+  auto first = line(1, 2, 3);
+  auto second = line(10, 20, 30);
+  WeightAverage average({first.get(), second.get()});
+  average.update(0.5);  // copies: (1, 2, 3) and (10, 20, 30)
+  set(first, 3, 4, 5);
+  set(second, 30, 40, 50);
+  {
+    WeightAverage::Scope scope(average, {second.get()});
+    REQUIRE(at_ones(first) == 12.0f);   // live: 3 + 4 + 5
+    REQUIRE(at_ones(second) == 60.0f);  // the average: 10 + 20 + 30
+    REQUIRE_THROWS_AS(WeightAverage::Scope(average), std::logic_error);
+    REQUIRE_THROWS_AS(average.update(0.5), std::logic_error);
+  }
+  REQUIRE(at_ones(second) == 120.0f);  // live again
+  average.update(0.5);                 // both blend: (2, 3, 4) and (20, 30, 40)
+  {
+    WeightAverage::Scope scope(average, {first.get()});
+    REQUIRE(at_ones(first) == 9.0f);
+    REQUIRE(at_ones(second) == 120.0f);
+  }
+  {
+    WeightAverage::Scope scope(average);
+    REQUIRE(at_ones(first) == 9.0f);
+    REQUIRE(at_ones(second) == 90.0f);
+  }
+  // A module the average does not hold is refused, and leaves the live weights in place.
+  auto stranger = line(0, 0, 0);
+  REQUIRE_THROWS_WITH(WeightAverage::Scope(average, {stranger.get()}),
+                      Catch::Contains("is not averaged"));
+  REQUIRE(at_ones(first) == 12.0f);
+  WeightAverage::Scope after(average, {first.get(), second.get()});  // no scope left open
+  REQUIRE(at_ones(second) == 90.0f);
+}

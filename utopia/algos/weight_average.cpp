@@ -18,7 +18,7 @@ WeightAverage::WeightAverage(const std::vector<torch::nn::Module*>& modules) {
 }
 
 void WeightAverage::update(double decay) {
-  if (swapped_) throw std::logic_error("WeightAverage::update inside a Scope");
+  if (!swapped_.empty()) throw std::logic_error("WeightAverage::update inside a Scope");
   torch::NoGradGuard no_grad;
   for (size_t i = 0; i < parameters_.size(); ++i) {
     if (updates_ == 0)
@@ -29,24 +29,53 @@ void WeightAverage::update(double decay) {
   ++updates_;
 }
 
-void WeightAverage::swap() {
-  for (size_t i = 0; i < parameters_.size(); ++i) {
+void WeightAverage::swap(const std::vector<size_t>& indices) {
+  for (const size_t i : indices) {
     torch::Tensor live = parameters_[i].data();
     parameters_[i].set_data(average_[i]);
     average_[i] = live;
   }
-  swapped_ = !swapped_;
+}
+
+std::vector<size_t> WeightAverage::indices_of(
+    const std::vector<torch::nn::Module*>& modules) const {
+  std::vector<size_t> indices;
+  for (const torch::nn::Module* module : modules)
+    for (const auto& p : module->parameters()) {
+      size_t i = 0;
+      while (i < parameters_.size() && !parameters_[i].is_same(p)) ++i;
+      if (i == parameters_.size())
+        throw std::logic_error(
+            fmt::format("WeightAverage::Scope: a parameter of {} is not averaged", module->name()));
+      indices.push_back(i);
+    }
+  return indices;
 }
 
 WeightAverage::Scope::Scope(WeightAverage& average) : average_(average) {
-  if (average_.swapped_) throw std::logic_error("WeightAverage::Scope nested");
-  average_.swap();
+  if (!average_.swapped_.empty()) throw std::logic_error("WeightAverage::Scope nested");
+  std::vector<size_t> all(average_.parameters_.size());
+  for (size_t i = 0; i < all.size(); ++i) all[i] = i;
+  average_.swap(all);
+  average_.swapped_ = std::move(all);
 }
 
-WeightAverage::Scope::~Scope() { average_.swap(); }
+WeightAverage::Scope::Scope(WeightAverage& average, const std::vector<torch::nn::Module*>& only)
+    : average_(average) {
+  if (!average_.swapped_.empty()) throw std::logic_error("WeightAverage::Scope nested");
+  std::vector<size_t> indices = average_.indices_of(only);
+  if (indices.empty()) throw std::logic_error("WeightAverage::Scope: no parameters to swap");
+  average_.swap(indices);
+  average_.swapped_ = std::move(indices);
+}
+
+WeightAverage::Scope::~Scope() {
+  average_.swap(average_.swapped_);
+  average_.swapped_.clear();
+}
 
 void WeightAverage::save(torch::serialize::OutputArchive& archive, const std::string& key) const {
-  if (swapped_) throw std::logic_error("WeightAverage::save inside a Scope");
+  if (!swapped_.empty()) throw std::logic_error("WeightAverage::save inside a Scope");
   torch::serialize::OutputArchive nested;
   nested.write("updates", torch::tensor(updates_, torch::kInt64));
   for (size_t i = 0; i < average_.size(); ++i) nested.write(std::to_string(i), average_[i]);
@@ -54,7 +83,7 @@ void WeightAverage::save(torch::serialize::OutputArchive& archive, const std::st
 }
 
 bool WeightAverage::load(torch::serialize::InputArchive& archive, const std::string& key) {
-  if (swapped_) throw std::logic_error("WeightAverage::load inside a Scope");
+  if (!swapped_.empty()) throw std::logic_error("WeightAverage::load inside a Scope");
   torch::serialize::InputArchive nested;
   if (!archive.try_read(key, nested)) {
     torch::NoGradGuard no_grad;

@@ -132,6 +132,8 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
   std::optional<WeightAverage::Scope> averaged;
   if (!explore && options_.behaviour.greedy_weights == GreedyWeights::average)
     averaged.emplace(greedy_average_);
+  if (!explore && options_.behaviour.greedy_weights == GreedyWeights::actor_average)
+    averaged.emplace(greedy_average_, std::vector<torch::nn::Module*>{actor_.get()});
   const int64_t e = num_envs, n = n_agents_, deter = options_.world_model.deter;
   std::vector<float> prev(static_cast<size_t>(e * n * n_actions_), 0.0f);
   for (size_t r = 0; r < last_actions_.size(); ++r)

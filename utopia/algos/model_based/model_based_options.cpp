@@ -147,9 +147,10 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   p.real_ratio = b.enum_choice("real_ratio", p.real_ratio,
                                {{"acting", RealRatio::acting}, {"proximal", RealRatio::proximal}});
   p.real_target_kl = b.real("real_target_kl", p.real_target_kl, 0.0);
-  p.greedy_weights =
-      b.enum_choice("greedy_weights", p.greedy_weights,
-                    {{"current", GreedyWeights::current}, {"average", GreedyWeights::average}});
+  p.greedy_weights = b.enum_choice("greedy_weights", p.greedy_weights,
+                                   {{"current", GreedyWeights::current},
+                                    {"average", GreedyWeights::average},
+                                    {"actor_average", GreedyWeights::actor_average}});
   p.greedy_average_half_life = b.real("greedy_average_half_life", p.greedy_average_half_life, 1e-6);
   return o;
 }

@@ -54,9 +54,12 @@ enum class PurifyNoise { sampled, none };
 // weight left out): imagination's phases move the actor between acting and this update,
 // and around the acting policy that drift alone fills the clip range.
 enum class RealRatio { acting, proximal };
-// The weights greedy (evaluation) acting uses: the live ones, or their exponential moving
-// average over env steps (WeightAverage; purifier, world model and actor).
-enum class GreedyWeights { current, average };
+// The weights greedy (evaluation) acting uses: the live ones, their exponential moving
+// average over env steps (WeightAverage; purifier, world model and actor), or the actor's
+// average alone with the live purifier and world model: the averaged actor then reads the
+// inputs the live purifier gives, as the actor it averages did in training, where the
+// averaged purifier's outputs are ones no actor was trained on.
+enum class GreedyWeights { current, average, actor_average };
 // How the behaviour's advantages are scaled. `batch_std`: standardised over each batch's
 // alive steps (PPO's habit). `return_range`: divided by max(1, S), S the moving 5-95
 // percentile spread of the returns (DreamerV3; algos::ReturnScale), which leaves small
