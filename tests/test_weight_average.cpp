@@ -131,6 +131,12 @@ TEST_CASE("WeightAverage: a scope over some of the modules swaps theirs only",
   REQUIRE_THROWS_WITH(WeightAverage::Scope(average, {stranger.get()}),
                       Catch::Contains("is not averaged"));
   REQUIRE(at_ones(first) == 12.0f);
-  WeightAverage::Scope after(average, {first.get(), second.get()});  // no scope left open
-  REQUIRE(at_ones(second) == 90.0f);
+  {
+    WeightAverage::Scope after(average, {first.get(), second.get()});  // no scope left open
+    REQUIRE(at_ones(second) == 90.0f);
+  }
+  // A module listed twice (or with a submodule of it) is swapped once, not swapped back.
+  WeightAverage::Scope twice(average, {first.get(), first.get()});
+  REQUIRE(at_ones(first) == 9.0f);
+  REQUIRE(at_ones(second) == 120.0f);
 }

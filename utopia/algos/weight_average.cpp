@@ -1,5 +1,6 @@
 #include "utopia/algos/weight_average.h"
 
+#include <algorithm>
 #include <stdexcept>
 
 #include <fmt/format.h>
@@ -49,6 +50,10 @@ std::vector<size_t> WeightAverage::indices_of(
             fmt::format("WeightAverage::Scope: a parameter of {} is not averaged", module->name()));
       indices.push_back(i);
     }
+  // A module given with one of its submodules lists their shared tensors twice; swapping
+  // one twice would give it back its live weights.
+  std::sort(indices.begin(), indices.end());
+  indices.erase(std::unique(indices.begin(), indices.end()), indices.end());
   return indices;
 }
 
