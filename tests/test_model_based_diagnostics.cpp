@@ -343,6 +343,65 @@ TEST_CASE("behaviour.greedy_weights average: greedy acting uses the checkpointed
     }
 }
 
+TEST_CASE("behaviour.greedy_episodes_every: every k-th training batch is played greedily",
+          "[algos][diagnostics]") {
+  // Every 4th batch of training episodes acts as evaluation does: its actions are the
+  // evaluation's at the same weights, exactly. The untrained actor is near uniform (output
+  // gain 0.01), so a sampled batch (4 envs x 4 steps x 2 agents) equals the argmax with a
+  // chance of about 2^-32. No world-model updates; the real update on every sampled batch
+  // moves the actor between batches, so each batch is compared with an evaluation just
+  // before it. A greedy batch goes into the replay, not into the real update.
+  torch::manual_seed(3);
+  algos::ModelBasedOptions o = test::small_model_based_options(16);
+  o.behaviour.greedy_noise = algos::PurifyNoise::none;
+  o.behaviour.greedy_episodes_every = 4;
+  o.behaviour.real_episodes = 1;
+  o.model_updates_per_step = 0;
+  o.behaviour_updates_per_step = 0;
+  CountdownRun run(o, 4);
+  int64_t env_steps = 0;
+  const auto play = [&](algos::ModelBased& learner, bool explore) {
+    data::EpisodeBatch batch;
+    const int64_t steps = run.runner.run(learner, env_steps, explore, &batch).env_steps;
+    if (explore) env_steps += steps;
+    return batch;
+  };
+  // Plays one training batch; true when its actions were the greedy ones.
+  const auto train_batch = [&](algos::ModelBased& learner) {
+    const std::vector<int64_t> evaluation = play(learner, false).actions;
+    const data::EpisodeBatch batch = play(learner, true);
+    learner.observe(batch);
+    const std::vector<MetricRow> rows = learner.train(env_steps, 0);
+    const bool greedy = batch.actions == evaluation;
+    // The real update trains on every sampled batch and on no greedy one.
+    REQUIRE(rows.size() == (greedy ? 0u : 1u));
+    if (!greedy) REQUIRE(rows[0].count("time/real_ms") == 1);
+    return greedy;
+  };
+  for (int b = 0; b < 6; ++b) {
+    INFO("batch " << b);
+    REQUIRE(train_batch(run.learner) == (b == 3));
+    REQUIRE(run.learner.replay_size() == 4 * (b + 1));
+  }
+  // The count is in the checkpoint: a reloaded learner plays its 8th batch greedily, as
+  // the run would have (a fresh one would sample its first two).
+  std::stringstream saved;
+  {
+    torch::serialize::OutputArchive archive;
+    run.learner.save(archive);
+    archive.save_to(saved);
+  }
+  algos::ModelBased reloaded(run.runner.spec(), o, 9);
+  {
+    torch::serialize::InputArchive archive;
+    archive.load_from(saved);
+    reloaded.load(archive);
+  }
+  REQUIRE_FALSE(train_batch(reloaded));
+  REQUIRE(train_batch(reloaded));
+  REQUIRE(reloaded.replay_size() == 32);
+}
+
 TEST_CASE("sequence chunks: offsets cover every step, cuts keep each row's window",
           "[algos][world_model]") {
   std::mt19937_64 rng(5);

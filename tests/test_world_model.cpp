@@ -302,6 +302,8 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
       // and the learning rates' linear decay, which both updates follow
       config["algo"]["behaviour"]["lr_schedule"] = "linear";
       config["algo"]["behaviour"]["lr_decay_env_steps"] = 350;
+      // and every 3rd batch played greedily, whose count the checkpoint holds
+      config["algo"]["behaviour"]["greedy_episodes_every"] = 3;
     }
     if (average) {  // greedy evaluation with the moving average, which the checkpoint holds
       config["algo"]["behaviour"]["greedy_weights"] = "average";

@@ -125,14 +125,22 @@ void ModelBased::begin_episodes(int num_envs) {
   if (options_.behaviour.real_episodes > 0) real_episodes_.begin(num_envs);
 }
 
+bool ModelBased::greedy_batch(int64_t env_steps) const {
+  const int64_t every = options_.behaviour.greedy_episodes_every;
+  return every > 0 && env_steps >= options_.prefill_steps && batches_observed_ % every == every - 1;
+}
+
 void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64_t env_steps,
                      bool explore, std::vector<int64_t>& actions) {
   const auto started = Clock::now();
   torch::NoGradGuard no_grad;
+  // Evaluation, or a training batch played as evaluation plays (its randomness, if any,
+  // from the acting generator).
+  const bool greedy = !explore || greedy_batch(env_steps);
   std::optional<WeightAverage::Scope> averaged;
-  if (!explore && options_.behaviour.greedy_weights == GreedyWeights::average)
+  if (greedy && options_.behaviour.greedy_weights == GreedyWeights::average)
     averaged.emplace(greedy_average_);
-  if (!explore && options_.behaviour.greedy_weights == GreedyWeights::actor_average)
+  if (greedy && options_.behaviour.greedy_weights == GreedyWeights::actor_average)
     averaged.emplace(greedy_average_, std::vector<torch::nn::Module*>{actor_.get()});
   const int64_t e = num_envs, n = n_agents_, deter = options_.world_model.deter;
   std::vector<float> prev(static_cast<size_t>(e * n * n_actions_), 0.0f);
@@ -150,7 +158,7 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
   }
   at::Generator& gen = explore ? generator_ : greedy_generator_;
   const PurifyNoise purify_noise =
-      explore ? options_.behaviour.explore_noise : options_.behaviour.greedy_noise;
+      greedy ? options_.behaviour.greedy_noise : options_.behaviour.explore_noise;
   const bool noise_free = purify_noise == PurifyNoise::none;
   const modules::BatchNoise noise = noise_free ? modules::BatchNoise::none() : gen;
   auto s_hat = purifier_->purify(x0, purifier_->context(prev_one_hot, h), noise);
@@ -169,10 +177,10 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
                     : s_hat;
     auto logits =
         std::get<0>(actor_->forward(modules::append_agent_id(seen), torch::Tensor())).contiguous();
-    choose_masked_actions(logits.data_ptr<float>(), avail, e * n, n_actions_, explore, rng_, probs_,
+    choose_masked_actions(logits.data_ptr<float>(), avail, e * n, n_actions_, !greedy, rng_, probs_,
                           actions);
-    if (record && !explore) real_episodes_.discard();
-    if (record && explore) {
+    if (record && greedy) real_episodes_.discard();
+    if (record && !greedy) {
       auto unavailable = blob(avail, {e, n, n_actions_}, torch::kUInt8) == 0;
       auto taken = blob(actions.data(), {e, n, 1}, torch::kInt64);
       auto log_probs =
@@ -191,6 +199,7 @@ void ModelBased::observe(const data::EpisodeBatch& batch) {
   if (batch.n_episodes != act_envs_)
     throw std::logic_error("ModelBased::observe: the batch does not match the envs acted in");
   const std::vector<int64_t> slots = replay_.insert(batch, act_context_.data(), group_);
+  ++batches_observed_;
   if (options_.behaviour.real_episodes > 0) real_episodes_.finish(batch);
   new_slots_.insert(new_slots_.end(), slots.begin(), slots.end());
   std::vector<int64_t> valid_rows;
@@ -771,6 +780,7 @@ void ModelBased::save(torch::serialize::OutputArchive& archive) const {
   for (const auto& [name, value] : plan())
     archive.write(name, torch::tensor(*value, torch::kInt64));
   archive.write("return_range", torch::tensor(return_scale_.range(), torch::kFloat64));
+  archive.write("batches_observed", torch::tensor(batches_observed_, torch::kInt64));
   if (options_.behaviour.real_episodes > 0) real_episodes_.save(archive);
   greedy_average_.save(archive, "greedy_average");
   archive.write("greedy_average_env_steps",
@@ -809,6 +819,10 @@ void ModelBased::load(torch::serialize::InputArchive& archive) {
   {  // checkpoints of earlier builds: no return scale yet
     torch::Tensor value;
     return_scale_.set_range(archive.try_read("return_range", value) ? value.item<double>() : -1);
+  }
+  {  // checkpoints of earlier builds: counted from 0 (behaviour.greedy_episodes_every's phase)
+    torch::Tensor value;
+    batches_observed_ = archive.try_read("batches_observed", value) ? value.item<int64_t>() : 0;
   }
   if (options_.behaviour.real_episodes > 0) real_episodes_.load(archive);
   // Checkpoints of earlier builds have no average: it restarts from the loaded weights.

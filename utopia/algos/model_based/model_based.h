@@ -124,6 +124,8 @@ class ModelBased final : public Algorithm {
   // Makes the rounds of the current plan not made yet (each a world-model update and its
   // share of the behaviour phases), asking interrupt_ before each.
   void run_plan(std::vector<MetricRow>& rows);
+  // This batch of training episodes is played greedily (behaviour.greedy_episodes_every).
+  bool greedy_batch(int64_t env_steps) const;
   // train() without the greedy average's update.
   std::vector<MetricRow> train_batch(int64_t env_steps);
   // Moves the greedy average towards the weights, by the env steps since its last move.
@@ -160,6 +162,7 @@ class ModelBased final : public Algorithm {
   std::vector<envs::ObsFeatureGroup> feature_groups_;
   ModelReplay replay_;  // episodes with their acted-on model states and returns
   std::vector<int64_t> new_slots_;
+  int64_t batches_observed_ = 0;  // batches of training episodes observed
   double model_credit_ = 0, behaviour_credit_ = 0;
   // One batch's updates: plan_rounds_ world-model updates and plan_phases_ behaviour
   // phases spread over them, plan_done_ rounds of which are made (all: no plan pending).

@@ -147,6 +147,7 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   p.real_ratio = b.enum_choice("real_ratio", p.real_ratio,
                                {{"acting", RealRatio::acting}, {"proximal", RealRatio::proximal}});
   p.real_target_kl = b.real("real_target_kl", p.real_target_kl, 0.0);
+  p.greedy_episodes_every = b.integer("greedy_episodes_every", p.greedy_episodes_every, 0, 1 << 20);
   p.greedy_weights = b.enum_choice("greedy_weights", p.greedy_weights,
                                    {{"current", GreedyWeights::current},
                                     {"average", GreedyWeights::average},

@@ -191,6 +191,13 @@ struct BehaviourConfig {
   // the acting one, which imagination has already moved from, so the update may stop at
   // once; proximal measures from the policy the update starts at. 0: all real_epochs.
   double real_target_kl = 0;
+  // k > 0: every k-th batch of training episodes (one episode per env) after the prefill is
+  // played as evaluation plays, greedy actions under greedy_noise and greedy_weights (with
+  // the acting generator). It goes into the replay, so the world model and imagination's
+  // starts cover the states the greedy policy reaches, but not into the real update, whose
+  // ratio needs the sampling policy's probabilities. The training episodes' metrics
+  // (charts/*) count these episodes too. 0: every training episode samples.
+  int64_t greedy_episodes_every = 0;
   GreedyWeights greedy_weights = GreedyWeights::current;
   // The average's half-life in env steps. It is kept (and checkpointed) whichever weights
   // greedy acting uses, so `utopia eval --set algo.behaviour.greedy_weights=...` can
