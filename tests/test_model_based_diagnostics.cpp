@@ -219,6 +219,41 @@ TEST_CASE("behaviour.actor_input decoded: the actor acts on the decoder's output
       REQUIRE(batch.actions[static_cast<size_t>(2 * t + i)] == expected[i].item<int64_t>());
 }
 
+TEST_CASE("behaviour.actor_last_action: the actor acts on its last action too",
+          "[algos][diagnostics]") {
+  // The decoder zeroed and the decoded input: the actor sees (0, own last action, id_i).
+  // Its layers are set by hand so that logit 0 is 1 if the last action was 1 and logit 1
+  // is 1 if it was 0 (both 0 at the first step, where the last action is zeros and the
+  // argmax takes the first): the greedy actions alternate 0, 1, 0, 1. A memoryless actor
+  // would play 0 at every step.
+  algos::ModelBasedOptions o = test::small_model_based_options(16);
+  o.behaviour.actor_input = algos::ActorInput::decoded;
+  o.behaviour.actor_last_action = true;
+  const int64_t dim = CountdownEnv::kSteps + 1;
+  CountdownRun run(o, 1);
+  {
+    torch::NoGradGuard no_grad;
+    for (auto& item : run.learner.world_model()->named_parameters())
+      if (item.key().rfind("decoder", 0) == 0) item.value().zero_();
+    auto p = run.learner.actor()->named_parameters();
+    REQUIRE(p["fc1.weight"].size(1) == dim + 2 + 2);  // observation, last action, id
+    for (const char* name :
+         {"fc1.weight", "fc1.bias", "fc2.weight", "fc2.bias", "head.weight", "head.bias"})
+      p[name].zero_();
+    p["fc1.weight"][0][dim + 0] = 1.0f;  // hidden 0: the last action was 0
+    p["fc1.weight"][1][dim + 1] = 1.0f;  // hidden 1: it was 1
+    p["fc2.weight"][0][0] = 1.0f;
+    p["fc2.weight"][1][1] = 1.0f;
+    p["head.weight"][0][1] = 1.0f;
+    p["head.weight"][1][0] = 1.0f;
+  }
+  data::EpisodeBatch batch;
+  run.runner.run(run.learner, 0, /*explore=*/false, &batch);
+  REQUIRE(batch.length[0] == CountdownEnv::kSteps);
+  for (int t = 0; t < CountdownEnv::kSteps; ++t)
+    for (int i = 0; i < 2; ++i) REQUIRE(batch.actions[static_cast<size_t>(2 * t + i)] == t % 2);
+}
+
 TEST_CASE("behaviour.greedy_noise and explore_noise none: acting is a function of the observations",
           "[algos][diagnostics]") {
   // With no noise the purifier starts from sqrt(abar_d*) x0 and takes the reverse

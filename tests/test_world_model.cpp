@@ -174,6 +174,22 @@ TEST_CASE("imagination: shapes, predicted action masks and termination", "[algos
     REQUIRE(b.actor_inputs[0][0][1][6].item<float>() == 1.0f);
     REQUIRE((b.log_probs <= 0).all().item<bool>());
   }
+  SECTION("the previous action in the actor's input") {
+    set_output_bias(*wm->named_children()["cont"], "out.bias", {50.0f});
+    modules::PolicyNet with_last(
+        modules::PolicyNetOptions(5 + 3 + 2, 3).hidden(16).recurrent(false));
+    start.prev_action.select(2, 2).fill_(1.0f);  // every agent's last action was 2
+    auto b = algos::imagine(wm, with_last, start, {4, 0.5, /*last_action=*/true}, gen);
+    REQUIRE(b.actor_inputs.sizes() == torch::IntArrayRef({6, 4, 2, 10}));
+    auto last = b.actor_inputs.slice(3, 5, 8);
+    REQUIRE(torch::equal(last.select(1, 0), start.prev_action));
+    for (int64_t k = 1; k < 4; ++k)
+      REQUIRE(torch::equal(
+          last.select(1, k),
+          torch::nn::functional::one_hot(b.actions.select(1, k - 1), 3).to(torch::kFloat32)));
+    REQUIRE(b.actor_inputs[0][2][1][9].item<float>() == 1.0f);  // then the agent id
+    REQUIRE(b.actor_inputs[0][2][1][8].item<float>() == 0.0f);
+  }
   SECTION("terminating after the first step") {
     set_output_bias(*wm->named_children()["cont"], "out.bias", {-50.0f});
     auto b = algos::imagine(wm, actor, start, {4, 0.5}, gen);
@@ -304,6 +320,8 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
       config["algo"]["behaviour"]["lr_decay_env_steps"] = 350;
       // and every 3rd batch played greedily, whose count the checkpoint holds
       config["algo"]["behaviour"]["greedy_episodes_every"] = 3;
+      // and the actor's last action in its input, acting's and the real update's
+      config["algo"]["behaviour"]["actor_last_action"] = true;
     }
     if (average) {  // greedy evaluation with the moving average, which the checkpoint holds
       config["algo"]["behaviour"]["greedy_weights"] = "average";

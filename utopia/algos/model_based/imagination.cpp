@@ -24,7 +24,8 @@ ImaginedBatch imagine(WorldModel& wm, modules::PolicyNet& actor, const Imaginati
   std::vector<torch::Tensor> feats, inputs, blocked, acts, logps, rewards, terms, alives;
   for (int64_t k = 0; k < o.horizon; ++k) {
     auto feat = wm->features(deter, stoch);
-    auto in = modules::append_agent_id(wm->decode(feat));
+    auto decoded = wm->decode(feat);
+    auto in = modules::append_agent_id(o.last_action ? torch::cat({decoded, prev}, -1) : decoded);
     auto available = torch::sigmoid(wm->avail_logits(feat, prev)) > o.avail_threshold;
     auto none = available.any(-1, /*keepdim=*/true).logical_not();
     auto unavailable = available.logical_or(none).logical_not();  // none predicted: all allowed

@@ -27,19 +27,22 @@ struct ImaginationStart {
 };
 
 struct ImaginedBatch {
-  torch::Tensor features;      // [S, H+1, F] model states (the critic's input)
-  torch::Tensor actor_inputs;  // [S, H, N, O+N] decoded observation and agent id
-  torch::Tensor unavailable;   // [S, H, N, A] bool, predicted unavailable actions
-  torch::Tensor actions;       // [S, H, N] int64
-  torch::Tensor log_probs;     // [S, H, N] of the sampled actions under the acting policy
-  torch::Tensor reward;        // [S, H]
-  torch::Tensor terminated;    // [S, H] 1 where the step ends the episode
-  torch::Tensor alive;         // [S, H] 1 for steps inside the trajectory
+  torch::Tensor features;  // [S, H+1, F] model states (the critic's input)
+  // [S, H, N, O+N] decoded observation and agent id ([S, H, N, O+A+N] with the previous
+  // action between them, ImaginationOptions::last_action)
+  torch::Tensor actor_inputs;
+  torch::Tensor unavailable;  // [S, H, N, A] bool, predicted unavailable actions
+  torch::Tensor actions;      // [S, H, N] int64
+  torch::Tensor log_probs;    // [S, H, N] of the sampled actions under the acting policy
+  torch::Tensor reward;       // [S, H]
+  torch::Tensor terminated;   // [S, H] 1 where the step ends the episode
+  torch::Tensor alive;        // [S, H] 1 for steps inside the trajectory
 };
 
 struct ImaginationOptions {
   int64_t horizon = 15;
   double avail_threshold = 0.5;
+  bool last_action = false;  // the actor's input holds each agent's previous action
 };
 
 // Discounted sums over a window: reward [B, L] -> [B, L+1] with out[:, t] =

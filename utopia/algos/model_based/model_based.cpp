@@ -81,7 +81,10 @@ ModelBased::ModelBased(const envs::EnvSpec& spec, ModelBasedOptions options, uin
   world_model_ = WorldModel(wc, WorldModelShape{n_agents_, obs_dim_, n_actions_,
                                                 options_.purifier == PurifierKind::shared_encoder});
   const auto& b = options_.behaviour;
-  actor_ = modules::PolicyNet(modules::PolicyNetOptions(obs_dim_ + n_agents_, n_actions_)
+  // The actor's input without the agent id: the observation it acts on, and with
+  // actor_last_action the agent's last action.
+  const int64_t acted_on = obs_dim_ + (b.actor_last_action ? n_actions_ : 0);
+  actor_ = modules::PolicyNet(modules::PolicyNetOptions(acted_on + n_agents_, n_actions_)
                                   .hidden(b.hidden)
                                   .recurrent(false)
                                   .output_gain(0.01));
@@ -97,7 +100,7 @@ ModelBased::ModelBased(const envs::EnvSpec& spec, ModelBasedOptions options, uin
   critic_optimizer_ = std::make_unique<torch::optim::Adam>(
       critic_->parameters(), torch::optim::AdamOptions(b.critic_lr).eps(1e-5));
   real_episodes_ =
-      RealEpisodes({n_agents_, obs_dim_, n_actions_, world_model_->rssm->feature_dim(), limit_});
+      RealEpisodes({n_agents_, acted_on, n_actions_, world_model_->rssm->feature_dim(), limit_});
   std::vector<torch::nn::Module*> acting;
   for (const auto& [name, module] : purifier_->modules()) acting.push_back(module);
   acting.push_back(world_model_.get());
@@ -175,6 +178,7 @@ void ModelBased::act(const float* obs, const uint8_t* avail, int num_envs, int64
     auto seen = options_.behaviour.actor_input == ActorInput::decoded
                     ? world_model_->decode(world_model_->features(deter_, stoch_))
                     : s_hat;
+    if (options_.behaviour.actor_last_action) seen = torch::cat({seen, prev_one_hot}, -1);
     auto logits =
         std::get<0>(actor_->forward(modules::append_agent_id(seen), torch::Tensor())).contiguous();
     choose_masked_actions(logits.data_ptr<float>(), avail, e * n, n_actions_, !greedy, rng_, probs_,
@@ -442,8 +446,9 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
   const auto& b = options_.behaviour;
   auto t0 = Clock::now();
   const int64_t horizon_now = horizon();
-  ImaginedBatch ib = imagine(world_model_, actor_, starts, {horizon_now, b.avail_threshold},
-                             update_noise(starts.layout));
+  ImaginedBatch ib =
+      imagine(world_model_, actor_, starts, {horizon_now, b.avail_threshold, b.actor_last_action},
+              update_noise(starts.layout));
   m["time/imagination_ms"] = ms_since(t0);
   t0 = Clock::now();
   torch::Tensor advantages, returns, old_values, policy_mask;

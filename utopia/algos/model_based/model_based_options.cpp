@@ -139,6 +139,7 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
                     {{"purified", ActorInput::purified}, {"decoded", ActorInput::decoded}});
   const std::vector<std::pair<std::string, PurifyNoise>> noises = {
       {"sampled", PurifyNoise::sampled}, {"none", PurifyNoise::none}};
+  p.actor_last_action = b.flag("actor_last_action", p.actor_last_action);
   p.greedy_noise = b.enum_choice("greedy_noise", p.greedy_noise, noises);
   p.explore_noise = b.enum_choice("explore_noise", p.explore_noise, noises);
   p.real_episodes = b.integer("real_episodes", p.real_episodes, 0, 1 << 20);

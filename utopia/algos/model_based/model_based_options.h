@@ -174,6 +174,11 @@ struct BehaviourConfig {
   // 0: plain standardisation.
   double advantage_min_std = 0;
   ActorInput actor_input = ActorInput::purified;
+  // The actor's input also holds the agent's own last action (one-hot, zeros at an
+  // episode's first step), as pymarl's agents' inputs do on SMAC: one step of memory for a
+  // policy that has none. Without it a greedy policy can dither where sampling escapes (east
+  // in one state, west in the next, back again: the lost and timed-out 3m evaluations).
+  bool actor_last_action = false;
   PurifyNoise greedy_noise = PurifyNoise::sampled;
   PurifyNoise explore_noise = PurifyNoise::sampled;
   // After every `real_episodes` episodes the actor collected (prefill's excluded), one PPO

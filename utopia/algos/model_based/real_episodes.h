@@ -19,7 +19,7 @@ namespace utopia::algos {
 
 // Padded to the longest episode; E episodes, T steps.
 struct RealEpisodeBatch {
-  torch::Tensor actor_inputs;  // [E, T, N, O] as acted on (no agent id)
+  torch::Tensor actor_inputs;  // [E, T, N, O] as acted on (no agent id; O: RealEpisodeShape)
   torch::Tensor log_probs;     // [E, T, N] of the actions taken, under the acting policy
   torch::Tensor features;      // [E, T, F] the posterior model state at each step
   torch::Tensor actions;       // [E, T, N] int64
@@ -31,6 +31,7 @@ struct RealEpisodeBatch {
 };
 
 struct RealEpisodeShape {
+  // obs_dim: the width of what the actor acts on, without the agent id.
   int64_t n_agents = 0, obs_dim = 0, n_actions = 0, feature_dim = 0, limit = 0;
 };
 
