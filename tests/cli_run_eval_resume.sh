@@ -78,13 +78,41 @@ assert all(r["episodes"] == "2" and r["win_rate"] == "" and r["end_step_mean"] !
 printed = [l.split() for l in open(d + ".sweep.txt") if l.split() and l.split()[0].isdigit()]
 assert [int(p[0]) for p in printed] == [int(r["env_steps"]) for r in rows], printed
 PY
+# eval --actions: one row per agent per step of every episode, the episodes' lengths and
+# returns what the summary prints; not with --checkpoint all, not into a missing directory.
+"$utopia" eval "$dir" --episodes 3 --actions "$dir.actions.csv" > "$dir.actions.txt" 2>&1 \
+  || fail "eval --actions exited $?: $(cat "$dir.actions.txt")"
+python3 - "$dir" <<'PY' || fail "eval --actions: the CSV disagrees with the summary"
+import csv, sys
+d = sys.argv[1]
+rows = list(csv.DictReader(open(d + ".actions.csv")))
+printed = {l.split()[0]: l.split()[1] for l in open(d + ".actions.txt") if len(l.split()) >= 2}
+episodes = sorted({int(r["episode"]) for r in rows})
+assert episodes == [0, 1, 2], episodes
+agents = {int(r["agent"]) for r in rows}
+lengths = {e: int(next(r["length"] for r in rows if int(r["episode"]) == e)) for e in episodes}
+for e in episodes:
+    steps = [int(r["step"]) for r in rows if int(r["episode"]) == e]
+    assert sorted(steps) == sorted(list(range(lengths[e])) * len(agents)), (e, steps)
+returns = {e: float(next(r["return"] for r in rows if int(r["episode"]) == e)) for e in episodes}
+assert abs(sum(lengths.values()) / 3 - float(printed["length"])) < 0.01, (lengths, printed)
+assert abs(sum(returns.values()) / 3 - float(printed["return"])) < 0.001, (returns, printed)
+PY
 set +e
+"$utopia" eval "$dir" --checkpoint all --actions "$dir.all.csv" > "$dir.actions_all.txt" 2>&1
+code_actions_all=$?
+"$utopia" eval "$dir" --actions "$dir.missing/actions.csv" > "$dir.actions_missing.txt" 2>&1
+code_actions_missing=$?
 "$utopia" eval "$dir" --csv "$dir.one.csv" > "$dir.csv_one.txt" 2>&1
 code=$?
 "$utopia" eval "$dir" --checkpoint all --csv "$dir.missing/table.csv" > "$dir.csv_missing.txt" 2>&1
 code_missing=$?
 set -e
 [ "$code" = 2 ] && grep -q "needs --checkpoint all" "$dir.csv_one.txt" || fail "--csv without all: exit $code"
+[ "$code_actions_all" = 2 ] && grep -q "not with --checkpoint all" "$dir.actions_all.txt" \
+  || fail "--actions with all: exit $code_actions_all"
+[ "$code_actions_missing" = 2 ] && grep -q "does not exist or is not writable" "$dir.actions_missing.txt" \
+  || fail "--actions into a missing directory: exit $code_actions_missing"
 [ "$code_missing" = 2 ] && grep -q "does not exist or is not writable" "$dir.csv_missing.txt" \
   || fail "--csv into a missing directory: exit $code_missing: $(cat "$dir.csv_missing.txt")"
 

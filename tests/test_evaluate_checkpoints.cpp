@@ -1,5 +1,5 @@
 // `utopia eval --checkpoint all`: every checkpoint evaluated as a single `eval` would, and
-// its table.
+// its table; `utopia eval --actions`: the episodes as played.
 #include <filesystem>
 
 #include <catch2/catch.hpp>
@@ -7,6 +7,9 @@
 #include "run_test_util.h"
 #include "utopia/core/checkpoint_file.h"
 #include "utopia/core/errors.h"
+#include "utopia/data/episode_batch.h"
+#include "utopia/runner/episode_runner.h"
+#include "utopia/runner/evaluate.h"
 #include "utopia/runner/evaluate_checkpoints.h"
 #include "utopia/runner/load_run.h"
 #include "utopia/runner/trainer.h"
@@ -84,4 +87,46 @@ TEST_CASE("every checkpoint: the CSV table", "[runner][eval]") {
   CHECK(runner::checkpoint_evaluations_csv({}) ==
         "env_steps,checkpoint,episodes,return_mean,return_std,win_rate,end_step_mean,"
         "length_mean\n");
+}
+
+TEST_CASE("evaluation keeps every episode's joint actions when asked (`utopia eval --actions`)",
+          "[runner][eval]") {
+  const auto x = runner::parse_experiment(test::small_qmix_config(100, 1), "kept");
+  const auto spec = x.make_env()->spec();
+  auto algorithm = x.make_algorithm(spec, 0);
+  const uint64_t seed = runner::eval_seed(x.train.seed);
+  const auto plain = runner::Evaluator(x.make_env, 3, seed).evaluate(*algorithm);
+  const auto kept = runner::Evaluator(x.make_env, 3, seed).keep_episodes(true).evaluate(*algorithm);
+  REQUIRE(plain.played.empty());
+  REQUIRE(kept.played.size() == 3);
+  CHECK(kept.return_mean == plain.return_mean);  // keeping changes nothing it measures
+  CHECK(kept.length_mean == plain.length_mean);
+  // The same three episodes played by a runner of its own, recorded.
+  runner::EpisodeRunner runner(x.make_env, 3, seed);
+  data::EpisodeBatch record;
+  auto batch = runner.run(*algorithm, 0, /*explore=*/false, &record);
+  const int64_t n = spec.n_agents, limit = spec.episode_limit;
+  double return_sum = 0;
+  for (size_t k = 0; k < 3; ++k) {
+    const auto& e = kept.played[k];
+    CHECK(e.length == record.length[k]);
+    CHECK(e.episode_return == batch.episodes[k].episode_return);
+    const auto first = record.actions.begin() + static_cast<std::ptrdiff_t>(k) * limit * n;
+    CHECK(e.actions == std::vector<int64_t>(first, first + e.length * n));
+    return_sum += e.episode_return;
+  }
+  CHECK(return_sum / 3 == Approx(kept.return_mean));
+}
+
+TEST_CASE("evaluation's kept episodes as CSV", "[runner][eval]") {
+  runner::EvalEpisode won{2, true, 20.0, {6, 7, 6, 6}};
+  runner::EvalEpisode lost{1, false, 1.5, {4, 0}};
+  CHECK(runner::played_episodes_csv({won, lost}, 2) ==
+        "episode,won,length,return,step,agent,action\n"
+        "0,1,2,20,0,0,6\n"
+        "0,1,2,20,0,1,7\n"
+        "0,1,2,20,1,0,6\n"
+        "0,1,2,20,1,1,6\n"
+        "1,0,1,1.5,0,0,4\n"
+        "1,0,1,1.5,0,1,0\n");
 }

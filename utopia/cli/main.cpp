@@ -212,6 +212,14 @@ int cmd_resume(const std::string& run_dir, const ResumeChanges& changes, bool qu
                          !options.group || options.group->rank() == 0);
 }
 
+// An output file whose directory is missing or read-only fails before the work that fills it.
+void require_writable_directory(const char* option, const std::string& path) {
+  const std::filesystem::path dir = std::filesystem::absolute(path).parent_path();
+  if (!std::filesystem::is_directory(dir) || ::access(dir.c_str(), W_OK) != 0)
+    throw UserError(fmt::format("{} {}: the directory \"{}\" does not exist or is not writable.",
+                                option, path, dir.string()));
+}
+
 // `utopia eval --checkpoint all`: one row per checkpoint as each finishes, and the table
 // rewritten to `csv_path` after each, so a stop keeps the rows already evaluated.
 int cmd_eval_every_checkpoint(const std::string& run_dir, std::optional<int> episodes,
@@ -227,13 +235,7 @@ int cmd_eval_every_checkpoint(const std::string& run_dir, std::optional<int> epi
   std::fflush(stdout);
   // A table that could not be written fails before any evaluation (an existing table is
   // replaced only once the first row is in).
-  if (!csv_path.empty()) {
-    const std::filesystem::path dir = std::filesystem::absolute(csv_path).parent_path();
-    if (!std::filesystem::is_directory(dir) || ::access(dir.c_str(), W_OK) != 0)
-      throw UserError(
-          fmt::format("--csv {}: the directory \"{}\" does not exist or is not writable.", csv_path,
-                      dir.string()));
-  }
+  if (!csv_path.empty()) require_writable_directory("--csv", csv_path);
   auto optional_field = [](const std::optional<double>& v, const char* format) {
     return v ? fmt::format(format, *v) : std::string("n/a");
   };
@@ -254,17 +256,25 @@ int cmd_eval_every_checkpoint(const std::string& run_dir, std::optional<int> epi
 }
 
 int cmd_eval(const std::string& run_dir, std::optional<int> episodes, const std::string& which,
-             const std::vector<std::string>& acting_sets, const std::string& csv_path) {
+             const std::vector<std::string>& acting_sets, const std::string& csv_path,
+             const std::string& actions_path) {
+  if (which == "all" && !actions_path.empty())
+    throw UserError("--actions writes one checkpoint's episodes: not with --checkpoint all.");
   if (which == "all") return cmd_eval_every_checkpoint(run_dir, episodes, acting_sets, csv_path);
   if (!csv_path.empty())
     throw UserError("--csv writes the table of every checkpoint: it needs --checkpoint all.");
+  if (!actions_path.empty()) require_writable_directory("--actions", actions_path);
   runner::LoadedRun run = runner::load_run(run_dir, which, acting_sets);
   const runner::Experiment& x = run.experiment;
   auto& algorithm = run.algorithm;
   const std::string& path = run.checkpoint;
   int n = episodes.value_or(x.eval.episodes);
-  runner::EvalResult r =
-      runner::evaluate(*algorithm, x.make_env, n, runner::eval_seed(x.train.seed));
+  runner::EvalResult r = runner::Evaluator(x.make_env, n, runner::eval_seed(x.train.seed),
+                                           /*interruptible=*/true)
+                             .keep_episodes(!actions_path.empty())
+                             .evaluate(*algorithm);
+  if (!actions_path.empty())
+    write_file_atomically(actions_path, runner::played_episodes_csv(r.played, run.spec.n_agents));
   std::printf("greedy evaluation of %s (%s on %s), checkpoint %s\n", x.name.c_str(),
               x.algo_name.c_str(), x.env_name.c_str(), path.c_str());
   for (const auto& set : acting_sets) std::printf("  %-16s %s\n", "set", set.c_str());
@@ -275,6 +285,7 @@ int cmd_eval(const std::string& run_dir, std::optional<int> episodes, const std:
   std::printf("  %-16s %s\n", "end step",
               r.end_step_mean ? fmt::format("{:.2f}", *r.end_step_mean).c_str() : "n/a");
   std::printf("  %-16s %.2f\n", "length", r.length_mean);
+  if (!actions_path.empty()) std::printf("  %-16s %s\n", "actions", actions_path.c_str());
   return 0;
 }
 
@@ -579,6 +590,10 @@ int main(int argc, char** argv) {
                    "latest, a checkpoint file, or all (every checkpoint, oldest first)");
   std::string eval_csv;
   eval->add_option("--csv", eval_csv, "with --checkpoint all: write the table to this CSV file");
+  std::string eval_actions;
+  eval->add_option("--actions", eval_actions,
+                   "write every episode's joint actions to this CSV file (episode, won, length, "
+                   "return, step, agent, action)");
   std::vector<std::string> eval_sets;
   eval->add_option("--set", eval_sets,
                    fmt::format("set a key of how the policy acts: PATH=VALUE (one of: {})",
@@ -705,7 +720,8 @@ int main(int argc, char** argv) {
       return launch_local_ranks(dist, argc, argv);
     if (run->parsed()) return cmd_run(file, sets, seed, out, quiet, dist);
     if (resume->parsed()) return cmd_resume(run_dir, resume_changes, quiet, dist);
-    if (eval->parsed()) return cmd_eval(run_dir, episodes, which, eval_sets, eval_csv);
+    if (eval->parsed())
+      return cmd_eval(run_dir, episodes, which, eval_sets, eval_csv, eval_actions);
     if (digest->parsed()) return cmd_digest(run_dir, which);
     if (list->parsed()) return cmd_list();
     if (bench_cmd->parsed()) {
