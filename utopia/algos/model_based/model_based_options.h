@@ -176,8 +176,8 @@ struct BehaviourConfig {
   ActorInput actor_input = ActorInput::purified;
   // The actor's input also holds the agent's own last action (one-hot, zeros at an
   // episode's first step), as pymarl's agents' inputs do on SMAC: one step of memory for a
-  // policy that has none. Without it a greedy policy can dither where sampling escapes (east
-  // in one state, west in the next, back again: the lost and timed-out 3m evaluations).
+  // policy that has none. Tried on 3m against greedy agents stepping east, west, east ...;
+  // it did not stop that or hold the greedy win rate (docs/results.md, 24th session).
   bool actor_last_action = false;
   PurifyNoise greedy_noise = PurifyNoise::sampled;
   PurifyNoise explore_noise = PurifyNoise::sampled;
