@@ -105,6 +105,10 @@ TEST_CASE("bad experiment files are refused with a message naming the key", "[ru
        with(
            R"({"algo": {"name": "utopia", "behaviour": {"advantage_scale": "return_range", "advantage_min_std": 1}}})"),
        {"algo.behaviour.advantage_min_std", "batch_std"}},
+      {"imagination outlasting the world model",
+       with(
+           R"({"algo": {"name": "utopia", "behaviour_updates_until": 3000, "model_updates_until": 2000}})"),
+       {"algo.behaviour_updates_until", "at most model_updates_until (2000)"}},
       {"flag of the wrong type",
        with(R"({"algo": {"double_q": 1}})"),
        {"\"algo.double_q\"", "true or false"}},

@@ -437,6 +437,51 @@ TEST_CASE("behaviour.greedy_episodes_every: every k-th training batch is played 
   REQUIRE(reloaded.replay_size() == 32);
 }
 
+TEST_CASE("behaviour_updates_until and model_updates_until end each kind of update",
+          "[algos][diagnostics]") {
+  // One 4-step episode per batch, so batches end at env steps 4, 8, ..., 20. Two
+  // world-model rounds and one behaviour phase per batch earned (0.5 and 0.25 per step).
+  // Phases end at step 10: batch 3 earns half a phase (steps 9-10), which never comes due.
+  // Rounds end at step 14: batch 4 earns one (steps 13-14), batch 5 none. The real update
+  // trains on every batch's episode throughout.
+  torch::manual_seed(5);
+  algos::ModelBasedOptions o = test::small_model_based_options(16);
+  o.behaviour.starts = 16;
+  o.behaviour.real_episodes = 1;
+  o.model_updates_per_step = 0.5;
+  o.behaviour_updates_per_step = 0.25;
+  o.behaviour_updates_until = 10;
+  o.model_updates_until = 14;
+  CountdownRun run(o, 1);
+  // The same run without the two ends: number for number the same up to step 8.
+  algos::ModelBasedOptions unending = o;
+  unending.behaviour_updates_until = unending.model_updates_until = 0;
+  torch::manual_seed(5);
+  CountdownRun reference(unending, 1);
+  torch::manual_seed(5);
+  CountdownRun check(o, 1);
+  for (int b = 0; b < 2; ++b) {
+    const auto ours = check.train_one_batch(), theirs = reference.train_one_batch();
+    REQUIRE(ours.size() == theirs.size());
+    for (size_t i = 0; i < ours.size(); ++i)
+      for (const auto& [key, value] : theirs[i])
+        if (key.rfind("time/", 0) != 0) REQUIRE(ours[i].at(key) == value);
+  }
+  const std::vector<int> rounds = {2, 2, 2, 1, 0}, phases = {1, 1, 0, 0, 0};
+  for (size_t b = 0; b < rounds.size(); ++b) {
+    INFO("batch " << b + 1);
+    const auto rows = run.train_one_batch();
+    REQUIRE(run.env_steps == 4 * static_cast<int64_t>(b + 1));
+    const auto count = [&](const char* key) {
+      return std::count_if(rows.begin(), rows.end(),
+                           [&](const MetricRow& row) { return row.count(key) == 1; });
+    };
+    REQUIRE(count("time/world_model_ms") == rounds[b]);
+    REQUIRE(count("time/behaviour_ms") == phases[b]);
+    REQUIRE(count("time/real_ms") == 1);
+  }
+}
+
 TEST_CASE("sequence chunks: offsets cover every step, cuts keep each row's window",
           "[algos][world_model]") {
   std::mt19937_64 rng(5);

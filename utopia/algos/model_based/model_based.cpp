@@ -643,7 +643,8 @@ std::vector<MetricRow> ModelBased::train_batch(int64_t env_steps) {
     run_plan(rows);
     if (updates_pending()) return rows;
   }
-  const int64_t new_steps = env_steps - last_env_steps_;
+  const int64_t previous_env_steps = last_env_steps_;
+  const int64_t new_steps = env_steps - previous_env_steps;
   last_env_steps_ = env_steps;
   if (env_steps < options_.prefill_steps || replay_.size() == 0) {
     new_slots_.clear();
@@ -656,10 +657,22 @@ std::vector<MetricRow> ModelBased::train_batch(int64_t env_steps) {
     if ((group_ ? group_->min(pending) : pending) >= options_.behaviour.real_episodes)
       rows.push_back(real_update());
   }
-  model_credit_ += static_cast<double>(new_steps) * options_.model_updates_per_step;
-  behaviour_credit_ += static_cast<double>(new_steps) * options_.behaviour_updates_per_step;
+  // The new env steps up to `until` earn updates (until 0: all of them).
+  auto steps_before = [&](int64_t until) {
+    if (until == 0) return new_steps;
+    return std::min(env_steps, until) - std::min(previous_env_steps, until);
+  };
+  model_credit_ += static_cast<double>(steps_before(options_.model_updates_until)) *
+                   options_.model_updates_per_step;
+  behaviour_credit_ += static_cast<double>(steps_before(options_.behaviour_updates_until)) *
+                       options_.behaviour_updates_per_step;
   const auto n_model = static_cast<int64_t>(std::floor(model_credit_));
-  if (n_model == 0) return rows;  // behaviour phases wait for a world-model pass
+  if (n_model == 0) {  // behaviour phases wait for a world-model pass
+    // Once the world model has stopped, no pass will test the new episodes.
+    if (options_.model_updates_until > 0 && env_steps >= options_.model_updates_until)
+      new_slots_.clear();
+    return rows;
+  }
   model_credit_ -= static_cast<double>(n_model);
   const auto n_behaviour = static_cast<int64_t>(std::floor(behaviour_credit_));
   behaviour_credit_ -= static_cast<double>(n_behaviour);

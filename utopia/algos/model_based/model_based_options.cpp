@@ -34,6 +34,14 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
   o.model_updates_per_step = c.real("model_updates_per_step", o.model_updates_per_step, 0.0, 1e4);
   o.behaviour_updates_per_step =
       c.real("behaviour_updates_per_step", o.behaviour_updates_per_step, 0.0, 1e4);
+  o.behaviour_updates_until = c.integer("behaviour_updates_until", o.behaviour_updates_until, 0);
+  o.model_updates_until = c.integer("model_updates_until", o.model_updates_until, 0);
+  // Behaviour phases run between world-model rounds, so they cannot outlast them.
+  if (o.model_updates_until > 0 &&
+      (o.behaviour_updates_until == 0 || o.behaviour_updates_until > o.model_updates_until))
+    throw ConfigError(c.key_path("behaviour_updates_until") +
+                      ": must be set, and at most model_updates_until (" +
+                      std::to_string(o.model_updates_until) + "), when model_updates_until is");
   o.replay_episodes = c.integer("replay_episodes", o.replay_episodes, 1);
   o.return_gamma = c.real("return_gamma", o.return_gamma, 0.0, 1.0);
   o.vae_latent = c.integer("vae_latent", o.vae_latent, 1, 4096);

@@ -223,6 +223,12 @@ struct ModelBasedOptions {
   int64_t prefill_steps = 5000;            // uniform random actions before learning starts
   double model_updates_per_step = 0.0625;  // world-model (+ diffusion, guidance) steps per env step
   double behaviour_updates_per_step = 0.0625;  // behaviour phases per env step
+  // The env step after which each kind of update stops (0: never). Past
+  // behaviour_updates_until the actor and critic learn from the real update alone
+  // (behaviour.real_episodes), as model-free fine-tuning of the policy imagination trained;
+  // past model_updates_until the world model, purifier and split stop too.
+  int64_t behaviour_updates_until = 0;
+  int64_t model_updates_until = 0;
   int64_t replay_episodes = 5000;
   double return_gamma = 0.99;  // the guidance V target
 };
