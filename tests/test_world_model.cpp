@@ -322,6 +322,10 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
       config["algo"]["behaviour"]["greedy_episodes_every"] = 3;
       // and the actor's last action in its input, acting's and the real update's
       config["algo"]["behaviour"]["actor_last_action"] = true;
+      // and imagination and the world model ending at 250 env steps: the resumed run
+      // crosses the end, and the real update trains on past it
+      config["algo"]["behaviour_updates_until"] = 250;
+      config["algo"]["model_updates_until"] = 250;
     }
     if (average) {  // greedy evaluation with the moving average, which the checkpoint holds
       config["algo"]["behaviour"]["greedy_weights"] = "average";
@@ -340,6 +344,11 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
       }
       REQUIRE(log_points >= 3);
       REQUIRE(fewest_steps < 4);  // the target stopped updates
+      // The last log point's interval (300-400) is past the end: real updates only.
+      const MetricRow& last = c.full_rows.back();
+      REQUIRE(std::isnan(last.at("world_model/loss")));
+      REQUIRE(std::isnan(last.at("losses/policy_loss")));
+      REQUIRE_FALSE(std::isnan(last.at("real/policy_loss")));
       // The learning rates' decay (the default behaviour.lr is 5e-4).
       REQUIRE(test::check_linear_lr_rows(c.full_rows, "behaviour/actor_lr", 5e-4, 350) >= 3);
     }
