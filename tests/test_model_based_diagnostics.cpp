@@ -479,6 +479,7 @@ TEST_CASE("behaviour_updates_until and model_updates_until end each kind of upda
     REQUIRE(count("time/world_model_ms") == rounds[b]);
     REQUIRE(count("time/behaviour_ms") == phases[b]);
     REQUIRE(count("time/real_ms") == 1);
+    REQUIRE(rows.front().count("time/act_ms") == 1);  // acting's cost, past the ends too
   }
 }
 

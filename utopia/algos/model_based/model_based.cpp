@@ -669,8 +669,10 @@ std::vector<MetricRow> ModelBased::train_batch(int64_t env_steps) {
   const auto n_model = static_cast<int64_t>(std::floor(model_credit_));
   if (n_model == 0) {  // behaviour phases wait for a world-model pass
     // Once the world model has stopped, no pass will test the new episodes.
-    if (options_.model_updates_until > 0 && env_steps >= options_.model_updates_until)
+    if (options_.model_updates_until > 0 && env_steps >= options_.model_updates_until) {
       new_slots_.clear();
+      add_act_time(rows);  // the real update's batches
+    }
     return rows;
   }
   model_credit_ -= static_cast<double>(n_model);
@@ -686,12 +688,15 @@ std::vector<MetricRow> ModelBased::train_batch(int64_t env_steps) {
   plan_phases_ = n_behaviour;
   plan_done_ = 0;
   run_plan(rows);
-  if (act_calls_ > 0 && !rows.empty()) {
-    rows.front()["time/act_ms"] = 1000.0 * act_seconds_ / static_cast<double>(act_calls_);
-    act_seconds_ = 0;
-    act_calls_ = 0;
-  }
+  add_act_time(rows);
   return rows;
+}
+
+void ModelBased::add_act_time(std::vector<MetricRow>& rows) {
+  if (act_calls_ == 0 || rows.empty()) return;
+  rows.front()["time/act_ms"] = 1000.0 * act_seconds_ / static_cast<double>(act_calls_);
+  act_seconds_ = 0;
+  act_calls_ = 0;
 }
 
 void ModelBased::run_plan(std::vector<MetricRow>& rows) {

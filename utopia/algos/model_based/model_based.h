@@ -124,6 +124,8 @@ class ModelBased final : public Algorithm {
   // Makes the rounds of the current plan not made yet (each a world-model update and its
   // share of the behaviour phases), asking interrupt_ before each.
   void run_plan(std::vector<MetricRow>& rows);
+  // Acting's mean milliseconds per call since the last report, into the first row.
+  void add_act_time(std::vector<MetricRow>& rows);
   // This batch of training episodes is played greedily (behaviour.greedy_episodes_every).
   bool greedy_batch(int64_t env_steps) const;
   // train() without the greedy average's update.
