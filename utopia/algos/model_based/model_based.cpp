@@ -669,10 +669,9 @@ std::vector<MetricRow> ModelBased::train_batch(int64_t env_steps) {
   const auto n_model = static_cast<int64_t>(std::floor(model_credit_));
   if (n_model == 0) {  // behaviour phases wait for a world-model pass
     // Once the world model has stopped, no pass will test the new episodes.
-    if (options_.model_updates_until > 0 && env_steps >= options_.model_updates_until) {
+    if (options_.model_updates_until > 0 && env_steps >= options_.model_updates_until)
       new_slots_.clear();
-      add_act_time(rows);  // the real update's batches
-    }
+    add_act_time(rows);  // a real update's row, if any
     return rows;
   }
   model_credit_ -= static_cast<double>(n_model);
