@@ -109,6 +109,10 @@ TEST_CASE("bad experiment files are refused with a message naming the key", "[ru
        with(
            R"({"algo": {"name": "utopia", "behaviour_updates_until": 3000, "model_updates_until": 2000}})"),
        {"algo.behaviour_updates_until", "at most model_updates_until (2000)"}},
+      {"fine-tuning settings without an end of imagination",
+       with(
+           R"({"algo": {"name": "utopia", "behaviour": {"real_episodes": 8}, "fine_tune": {"lr_scale": 0.5}}})"),
+       {"algo.fine_tune", "behaviour_updates_until > 0", "(got 0 and 8)"}},
       {"flag of the wrong type",
        with(R"({"algo": {"double_q": 1}})"),
        {"\"algo.double_q\"", "true or false"}},

@@ -483,6 +483,58 @@ TEST_CASE("behaviour_updates_until and model_updates_until end each kind of upda
   }
 }
 
+TEST_CASE("fine_tune sets the real update past the end of imagination", "[algos][diagnostics]") {
+  // Batches of one 4-step episode end at steps 4, 8, ..., 20; imagination and the world
+  // model end at step 8, so the real updates of batches 3-5 (starting at 8, 12, 16) are
+  // fine-tuning ones: half the scheduled learning rate, 2 epochs of one mini-batch, and a KL
+  // target too large to stop them (so the row counts their gradient steps).
+  algos::ModelBasedOptions o = test::small_model_based_options(16);
+  o.behaviour.starts = 16;
+  o.behaviour.real_episodes = 1;
+  o.behaviour.ppo.lr_schedule = algos::LrSchedule::linear;
+  o.behaviour.ppo.lr_decay_env_steps = 40;
+  o.behaviour.ppo.entropy_schedule = algos::EntropySchedule::linear;
+  o.behaviour.ppo.entropy_coef = 0.04;
+  o.behaviour.ppo.entropy_final = 0.0;
+  o.behaviour.ppo.entropy_decay_env_steps = 40;
+  o.model_updates_per_step = 0.25;
+  o.behaviour_updates_per_step = 0.25;
+  o.behaviour_updates_until = o.model_updates_until = 8;
+  algos::ModelBasedOptions plain = o;
+  o.fine_tune.lr_scale = 0.5;
+  o.fine_tune.real_epochs = 2;
+  o.fine_tune.real_target_kl = 1e9;
+  torch::manual_seed(5);
+  CountdownRun run(o, 1);
+  torch::manual_seed(5);
+  CountdownRun reference(plain, 1);
+  for (int b = 1; b <= 5; ++b) {
+    INFO("batch " << b);
+    const auto ours = run.train_one_batch(), theirs = reference.train_one_batch();
+    const auto real = std::find_if(ours.begin(), ours.end(), [](const MetricRow& row) {
+      return row.count("time/real_ms") == 1;
+    });
+    REQUIRE(real != ours.end());
+    const double end_steps = 4.0 * b;  // the schedules' step: the batch's end
+    // Logged on the real update's row, past the end too, where no phase logs them.
+    REQUIRE(real->at("losses/entropy_coef") == Approx(0.04 * (1 - end_steps / 40)).epsilon(1e-12));
+    if (b <= 2) {  // before the end: the run without fine_tune, number for number
+      REQUIRE(ours.size() == theirs.size());
+      for (size_t i = 0; i < ours.size(); ++i)
+        for (const auto& [key, value] : theirs[i])
+          if (key.rfind("time/", 0) != 0) REQUIRE(ours[i].at(key) == value);
+      REQUIRE(real->at("behaviour/actor_lr") ==
+              Approx(o.behaviour.lr * (1 - end_steps / 40)).epsilon(1e-12));
+      REQUIRE(real->count("real/gradient_steps") == 0);
+    } else {
+      REQUIRE(real->at("behaviour/actor_lr") ==
+              Approx(0.5 * o.behaviour.lr * (1 - end_steps / 40)).epsilon(1e-12));
+      REQUIRE(real->at("real/gradient_steps") == 2.0);
+      REQUIRE(ours.size() == 1);  // no round or phase past the end
+    }
+  }
+}
+
 TEST_CASE("sequence chunks: offsets cover every step, cuts keep each row's window",
           "[algos][world_model]") {
   std::mt19937_64 rng(5);

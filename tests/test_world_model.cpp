@@ -326,6 +326,8 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
       // crosses the end, and the real update trains on past it
       config["algo"]["behaviour_updates_until"] = 250;
       config["algo"]["model_updates_until"] = 250;
+      // with fine-tuning settings of its own past it: no KL target, 2 epochs, half the rate
+      config["algo"]["fine_tune"] = {{"real_epochs", 2}, {"real_target_kl", 0}, {"lr_scale", 0.5}};
     }
     if (average) {  // greedy evaluation with the moving average, which the checkpoint holds
       config["algo"]["behaviour"]["greedy_weights"] = "average";
@@ -349,6 +351,7 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
       REQUIRE(std::isnan(last.at("world_model/loss")));
       REQUIRE(std::isnan(last.at("losses/policy_loss")));
       REQUIRE_FALSE(std::isnan(last.at("real/policy_loss")));
+      REQUIRE(std::isnan(last.at("real/gradient_steps")));  // fine_tune has no KL target
       // The learning rates' decay (the default behaviour.lr is 5e-4).
       REQUIRE(test::check_linear_lr_rows(c.full_rows, "behaviour/actor_lr", 5e-4, 350) >= 3);
     }

@@ -520,23 +520,28 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
     m["behaviour/phase_kl"] =
         ((kl * policy_mask).sum() / policy_mask.sum().clamp_min(1)).item<double>();
   }
-  if (b.ppo.entropy_schedule != EntropySchedule::constant)
-    m["losses/entropy_coef"] = update_options.step.entropy_coef;
+  add_schedule_metrics(m, update_options.step.entropy_coef);
   if (b.advantage_scale == AdvantageScale::return_range)
     m["behaviour/return_scale"] = return_scale_.divisor();
-  if (b.ppo.lr_schedule != LrSchedule::constant)
-    m["behaviour/actor_lr"] = learning_rate(*actor_optimizer_);
   m["time/behaviour_ms"] = ms_since(t0);
   ++behaviour_updates_;
   return m;
 }
 
-void ModelBased::schedule_behaviour_lr() {
+void ModelBased::schedule_behaviour_lr(double scale) {
   const auto& b = options_.behaviour;
-  if (b.ppo.lr_schedule == LrSchedule::constant) return;
-  const double factor = lr_factor_at(b.ppo, last_env_steps_);
+  if (b.ppo.lr_schedule == LrSchedule::constant && scale == 1.0 &&
+      options_.fine_tune.lr_scale == 1.0)
+    return;  // the rates never move
+  const double factor = lr_factor_at(b.ppo, last_env_steps_) * scale;
   set_learning_rate(*actor_optimizer_, b.lr * factor);
   set_learning_rate(*critic_optimizer_, b.critic_lr * factor);
+}
+
+void ModelBased::add_schedule_metrics(MetricRow& m, double entropy_coef) const {
+  if (options_.behaviour.ppo.entropy_schedule != EntropySchedule::constant)
+    m["losses/entropy_coef"] = entropy_coef;
+  if (logs_actor_lr()) m["behaviour/actor_lr"] = learning_rate(*actor_optimizer_);
 }
 
 ModelBased::ValueTargets ModelBased::value_targets(const torch::Tensor& raw_values,
@@ -560,9 +565,10 @@ ModelBased::ValueTargets ModelBased::value_targets(const torch::Tensor& raw_valu
   return t;
 }
 
-MetricRow ModelBased::real_update() {
+MetricRow ModelBased::real_update(bool fine_tuning) {
   MetricRow m;
   const auto& b = options_.behaviour;
+  const auto& f = options_.fine_tune;
   const auto t0 = Clock::now();
   const RealEpisodeBatch r = real_episodes_.take();
   const int64_t episodes = r.reward.size(0);
@@ -609,15 +615,17 @@ MetricRow ModelBased::real_update() {
     return out;
   };
   PpoUpdateOptions update_options;
-  update_options.epochs = b.real_epochs;
-  update_options.target_kl = b.real_target_kl;
+  update_options.epochs = fine_tuning ? f.real_epochs : b.real_epochs;
+  update_options.target_kl = fine_tuning ? f.real_target_kl : b.real_target_kl;
   update_options.loss = ppo_loss_options(b.ppo);
   update_options.step = ppo_step_options(b.ppo, last_env_steps_);
   update_options.step.group = group_;
-  schedule_behaviour_lr();
+  schedule_behaviour_lr(fine_tuning ? f.lr_scale : 1.0);
   for (const auto& [k, v] : ppo_update(data, actor_, *actor_optimizer_, critic_, *critic_optimizer_,
                                        update_options, mini_batches))
     m["real/" + k.substr(k.find('/') + 1)] = v;
+  // Past the end no behaviour phase logs them.
+  add_schedule_metrics(m, update_options.step.entropy_coef);
   m["real/episodes"] = static_cast<double>(episodes);
   m["real/return"] = (r.reward * r.filled).sum(1).mean().item<double>();
   m["time/real_ms"] = ms_since(t0);
@@ -654,8 +662,10 @@ std::vector<MetricRow> ModelBased::train_batch(int64_t env_steps) {
     // Data-parallel ranks update together, each on its own episodes (gradients averaged),
     // once every rank holds enough.
     const int64_t pending = real_episodes_.pending();
+    const bool fine_tuning = options_.behaviour_updates_until > 0 &&
+                             previous_env_steps >= options_.behaviour_updates_until;
     if ((group_ ? group_->min(pending) : pending) >= options_.behaviour.real_episodes)
-      rows.push_back(real_update());
+      rows.push_back(real_update(fine_tuning));
   }
   // The new env steps up to `until` earn updates (until 0: all of them).
   auto steps_before = [&](int64_t until) {
@@ -755,12 +765,12 @@ std::vector<std::string> ModelBased::metric_names() const {
           "real/actor_grad_norm", "real/critic_grad_norm", "real/episodes", "real/return",
           "real/acting_drift", "time/real_ms"})
       names.emplace_back(name);
-  if (options_.behaviour.real_episodes > 0 && options_.behaviour.real_target_kl > 0)
+  if (options_.behaviour.real_episodes > 0 &&
+      (options_.behaviour.real_target_kl > 0 || options_.fine_tune.real_target_kl > 0))
     names.emplace_back("real/gradient_steps");
   if (options_.behaviour.advantage_scale == AdvantageScale::return_range)
     names.emplace_back("behaviour/return_scale");
-  if (options_.behaviour.ppo.lr_schedule != LrSchedule::constant)
-    names.emplace_back("behaviour/actor_lr");
+  if (logs_actor_lr()) names.emplace_back("behaviour/actor_lr");
   for (const auto& name : purifier_->metric_names()) names.push_back(name);
   if (purifier_->split_weights().defined())
     for (const auto& group : feature_groups_)

@@ -104,9 +104,18 @@ class ModelBased final : public Algorithm {
   at::Generator& update_generator() { return group_ ? shared_generator_ : generator_; }
   MetricRow model_update(ImaginationStart& starts);
   MetricRow behaviour_update(const ImaginationStart& starts);
-  MetricRow real_update();  // PPO on the pending real episodes (behaviour.real_episodes)
-  // The actor's and critic's learning rates at the last env step under behaviour.lr_schedule.
-  void schedule_behaviour_lr();
+  // PPO on the pending real episodes (behaviour.real_episodes); `fine_tuning`: past the
+  // end of imagination, with algo.fine_tune's settings.
+  MetricRow real_update(bool fine_tuning);
+  // The actor's and critic's learning rates at the last env step under behaviour.lr_schedule,
+  // times `scale`.
+  void schedule_behaviour_lr(double scale = 1.0);
+  // The entropy coefficient and learning rate as the row's metrics, where they vary.
+  void add_schedule_metrics(MetricRow& m, double entropy_coef) const;
+  bool logs_actor_lr() const {
+    return options_.behaviour.ppo.lr_schedule != LrSchedule::constant ||
+           options_.fine_tune.lr_scale != 1.0;
+  }
   struct ValueTargets {
     torch::Tensor advantages;   // scaled as behaviour.advantage_scale says
     torch::Tensor returns;      // in the critic's scale

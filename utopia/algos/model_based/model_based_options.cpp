@@ -162,6 +162,20 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
                                     {"average", GreedyWeights::average},
                                     {"actor_average", GreedyWeights::actor_average}});
   p.greedy_average_half_life = b.real("greedy_average_half_life", p.greedy_average_half_life, 1e-6);
+
+  auto f = c.section("fine_tune");
+  auto& t = o.fine_tune;
+  t.lr_scale = f.real("lr_scale", 1.0, 0.0, 1e3);
+  t.real_epochs = f.integer("real_epochs", p.real_epochs, 1, 10000);
+  t.real_target_kl = f.real("real_target_kl", p.real_target_kl, 0.0);
+  const bool tuned =
+      t.lr_scale != 1.0 || t.real_epochs != p.real_epochs || t.real_target_kl != p.real_target_kl;
+  if (tuned && (o.behaviour_updates_until == 0 || p.real_episodes == 0))
+    throw ConfigError(c.key_path("fine_tune") +
+                      ": sets the real update past behaviour_updates_until, so it needs "
+                      "behaviour_updates_until > 0 and behaviour.real_episodes > 0 (got " +
+                      std::to_string(o.behaviour_updates_until) + " and " +
+                      std::to_string(p.real_episodes) + ")");
   return o;
 }
 

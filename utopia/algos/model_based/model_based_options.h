@@ -210,6 +210,17 @@ struct BehaviourConfig {
   double greedy_average_half_life = 1000;
 };
 
+// The real update's settings once imagination has ended: real updates of batches that start
+// at or past behaviour_updates_until, when the real update alone trains the actor and critic
+// (model-free fine-tuning). They do not touch the run before it, so a run resumed from a
+// checkpoint at the end with other values equals a run started with them. The defaults are
+// the behaviour's own (lr_scale 1, behaviour.real_epochs, behaviour.real_target_kl).
+struct FineTuneConfig {
+  double lr_scale = 1.0;  // multiplies the behaviour's (scheduled) actor and critic rates
+  int64_t real_epochs = 15;
+  double real_target_kl = 0;  // as behaviour.real_target_kl
+};
+
 struct ModelBasedOptions {
   PurifierKind purifier = PurifierKind::guided_diffusion;
   DiffusionConfig diffusion;
@@ -217,6 +228,7 @@ struct ModelBasedOptions {
   WorldModelConfig world_model;
   HorizonConfig horizon;
   BehaviourConfig behaviour;
+  FineTuneConfig fine_tune;
   int64_t vae_latent = 16;  // vae_shared: latent size per agent
   double vae_beta = 1.0;
   double vae_lr = 1e-3;
