@@ -530,9 +530,8 @@ MetricRow ModelBased::behaviour_update(const ImaginationStart& starts) {
 
 void ModelBased::schedule_behaviour_lr(double scale) {
   const auto& b = options_.behaviour;
-  if (b.ppo.lr_schedule == LrSchedule::constant && scale == 1.0 &&
-      options_.fine_tune.lr_scale == 1.0)
-    return;  // the rates never move
+  // The rates never move (scale is 1 or fine_tune.lr_scale).
+  if (b.ppo.lr_schedule == LrSchedule::constant && options_.fine_tune.lr_scale == 1.0) return;
   const double factor = lr_factor_at(b.ppo, last_env_steps_) * scale;
   set_learning_rate(*actor_optimizer_, b.lr * factor);
   set_learning_rate(*critic_optimizer_, b.critic_lr * factor);
