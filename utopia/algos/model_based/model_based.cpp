@@ -614,8 +614,9 @@ MetricRow ModelBased::real_update(bool fine_tuning) {
     return out;
   };
   PpoUpdateOptions update_options;
-  update_options.epochs = fine_tuning ? f.real_epochs : b.real_epochs;
-  update_options.target_kl = fine_tuning ? f.real_target_kl : b.real_target_kl;
+  update_options.epochs = fine_tuning ? f.real_epochs.value_or(b.real_epochs) : b.real_epochs;
+  update_options.target_kl =
+      fine_tuning ? f.real_target_kl.value_or(b.real_target_kl) : b.real_target_kl;
   update_options.loss = ppo_loss_options(b.ppo);
   update_options.step = ppo_step_options(b.ppo, last_env_steps_);
   update_options.step.group = group_;
@@ -765,7 +766,7 @@ std::vector<std::string> ModelBased::metric_names() const {
           "real/acting_drift", "time/real_ms"})
       names.emplace_back(name);
   if (options_.behaviour.real_episodes > 0 &&
-      (options_.behaviour.real_target_kl > 0 || options_.fine_tune.real_target_kl > 0))
+      (options_.behaviour.real_target_kl > 0 || options_.fine_tune.real_target_kl.value_or(0) > 0))
     names.emplace_back("real/gradient_steps");
   if (options_.behaviour.advantage_scale == AdvantageScale::return_range)
     names.emplace_back("behaviour/return_scale");

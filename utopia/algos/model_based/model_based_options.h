@@ -6,6 +6,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -213,12 +214,12 @@ struct BehaviourConfig {
 // The real update's settings once imagination has ended: real updates of batches that start
 // at or past behaviour_updates_until, when the real update alone trains the actor and critic
 // (model-free fine-tuning). They do not touch the run before it, so a run resumed from a
-// checkpoint at the end with other values equals a run started with them. The defaults are
-// the behaviour's own (lr_scale 1, behaviour.real_epochs, behaviour.real_target_kl).
+// checkpoint at the end with other values equals a run started with them. Unset, the
+// behaviour's own (the config resolves them to its values, so config.json shows them).
 struct FineTuneConfig {
   double lr_scale = 1.0;  // multiplies the behaviour's (scheduled) actor and critic rates
-  int64_t real_epochs = 15;
-  double real_target_kl = 0;  // as behaviour.real_target_kl
+  std::optional<int64_t> real_epochs;
+  std::optional<double> real_target_kl;  // as behaviour.real_target_kl
 };
 
 struct ModelBasedOptions {
