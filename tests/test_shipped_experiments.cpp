@@ -13,6 +13,7 @@
 #include "utopia/runner/checkpoint.h"
 #include "utopia/runner/compute_info.h"
 #include "utopia/runner/evaluate.h"
+#include "utopia/runner/run_dir.h"
 #include "utopia/runner/trainer.h"
 
 using namespace utopia;
@@ -107,4 +108,26 @@ TEST_CASE("every shipped suite validates every cell under each preset", "[bench]
     }
   }
   REQUIRE(suites >= 6);
+}
+
+// The suites docs/results.md cites are the commands that reproduce its figures: each must
+// still parse and expand under every preset it defines.
+TEST_CASE("every recorded results suite validates every cell under each of its presets",
+          "[bench][experiments]") {
+  int suites = 0;
+  for (const auto& entry :
+       fs::directory_iterator(fs::path(UTOPIA_SOURCE_DIR) / "docs" / "results")) {
+    const fs::path path = entry.path() / "suite.json";
+    if (!fs::exists(path)) continue;
+    ++suites;
+    const auto presets = runner::read_json_file(path.string()).at("presets");
+    REQUIRE_FALSE(presets.empty());
+    for (const auto& [preset, unused] : presets.items()) {
+      INFO("suite " << path.string() << ", preset " << preset);
+      bench::Suite suite = bench::load_suite(path.string(), {}, preset);
+      REQUIRE_FALSE(suite.description.empty());
+      REQUIRE_FALSE(suite.cells.empty());
+    }
+  }
+  REQUIRE(suites >= 30);
 }
