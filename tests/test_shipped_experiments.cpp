@@ -37,6 +37,14 @@ bool server_available(const runner::Experiment& x) {
   return true;
 }
 
+// The suite at `path` loads under `preset`, with a description and at least one cell.
+void require_valid_suite(const fs::path& path, const std::string& preset) {
+  INFO("suite " << path.string() << ", preset " << preset);
+  bench::Suite suite = bench::load_suite(path.string(), {}, preset);
+  REQUIRE_FALSE(suite.description.empty());
+  REQUIRE_FALSE(suite.cells.empty());
+}
+
 }  // namespace
 
 TEST_CASE("every shipped experiment file runs at a tiny budget", "[runner][experiments]") {
@@ -100,12 +108,7 @@ TEST_CASE("every shipped suite validates every cell under each preset", "[bench]
        fs::directory_iterator(fs::path(UTOPIA_SOURCE_DIR) / "experiments" / "suites")) {
     if (entry.path().extension() != ".json") continue;
     ++suites;
-    for (const char* preset : {"quick", "full"}) {
-      INFO("suite " << entry.path().string() << ", preset " << preset);
-      bench::Suite suite = bench::load_suite(entry.path().string(), {}, preset);
-      REQUIRE_FALSE(suite.description.empty());
-      REQUIRE_FALSE(suite.cells.empty());
-    }
+    for (const char* preset : {"quick", "full"}) require_valid_suite(entry.path(), preset);
   }
   REQUIRE(suites >= 6);
 }
@@ -122,12 +125,7 @@ TEST_CASE("every recorded results suite validates every cell under each of its p
     ++suites;
     const auto presets = runner::read_json_file(path.string()).at("presets");
     REQUIRE_FALSE(presets.empty());
-    for (const auto& [preset, unused] : presets.items()) {
-      INFO("suite " << path.string() << ", preset " << preset);
-      bench::Suite suite = bench::load_suite(path.string(), {}, preset);
-      REQUIRE_FALSE(suite.description.empty());
-      REQUIRE_FALSE(suite.cells.empty());
-    }
+    for (const auto& [preset, unused] : presets.items()) require_valid_suite(path, preset);
   }
   REQUIRE(suites >= 30);
 }
