@@ -75,16 +75,39 @@ torch::Tensor GuidanceModelImpl::value(const torch::Tensor& obs) {
   return value_->forward(obs.flatten(1)).squeeze(1);
 }
 
+namespace {
+
+torch::Tensor masked_mean(const torch::Tensor& per_row, const torch::Tensor& mask) {
+  return (per_row * mask).sum() / mask.sum().clamp_min(1.0);
+}
+
+}  // namespace
+
+torch::Tensor GuidanceModelImpl::split_rows(const GuidanceBatch& in) const {
+  if (options_.split_test != SplitTest::held_out) return in.mask;
+  if (!in.held_out.defined())
+    throw std::invalid_argument("GuidanceModel: the held-out split test needs batch.held_out");
+  return in.mask * in.held_out;
+}
+
+PredictorErrors GuidanceModelImpl::errors_with(const GuidanceBatch& in, const torch::Tensor& keep) {
+  const auto rows = split_rows(in);
+  const auto obs = keep * in.obs;
+  PredictorErrors out;
+  out.transition =
+      masked_mean((transition(obs, in.joint_action) - in.next_obs).pow(2).sum({1, 2}), rows)
+          .item<double>();
+  out.reward = masked_mean((reward(obs, in.joint_action) - in.reward).pow(2), rows).item<double>();
+  out.value = masked_mean((value(obs) - in.value_target).pow(2), rows).item<double>();
+  out.rows = rows.sum().item<double>();
+  return out;
+}
+
 GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
   GuidanceLosses out;
   const bool held_out = options_.split_test == SplitTest::held_out;
-  if (held_out && !in.held_out.defined())
-    throw std::invalid_argument("GuidanceModel: the held-out split test needs batch.held_out");
-  auto masked_mean = [](const torch::Tensor& per_row, const torch::Tensor& mask) {
-    return (per_row * mask).sum() / mask.sum().clamp_min(1.0);
-  };
+  const auto split_rows = this->split_rows(in);
   const auto predictor_rows = held_out ? in.mask * (1 - in.held_out) : in.mask;
-  const auto split_rows = held_out ? in.mask * in.held_out : in.mask;
 
   // Predictors: accuracy on the full observations.
   if ((in.predictor_keep.defined() || in.split_keep.defined()) && !held_out)

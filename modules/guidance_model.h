@@ -69,6 +69,13 @@ struct GuidanceBatch {
   torch::Tensor predictor_keep, split_keep;
 };
 
+// The predictors' mean squared errors against the real targets (T's summed over the
+// next observation's features, as the split's y test sums them).
+struct PredictorErrors {
+  double transition = 0, reward = 0, value = 0;
+  double rows = 0;  // the rows averaged over
+};
+
 struct GuidanceLosses {
   torch::Tensor predictors;  // trains T, R, V
   torch::Tensor split;       // trains the split logits only
@@ -87,6 +94,13 @@ class GuidanceModelImpl : public torch::nn::Module {
   // [N, O]: w_y + w_z, the weight of a feature's deviation in the purity.
   torch::Tensor noise_weight() const;
   GuidanceLosses losses(const GuidanceBatch& batch);
+  // The split's test with a chosen part dropped: the predictors' errors when every
+  // observation is multiplied by `keep` ([O] or [N, O], 1 keeps a feature, 0 drops it to
+  // its mean), on the rows the split is tested on (the held-out episodes under
+  // SplitTest::held_out, else every real row). Dropping a whole group of features at once
+  // shows what it costs T, R and V, e.g. whether R and V predict as well without a task
+  // entity as with it (inspect-filter).
+  PredictorErrors errors_with(const GuidanceBatch& batch, const torch::Tensor& keep);
 
   std::vector<torch::Tensor> split_parameters() const { return {split_logits_}; }
   std::vector<torch::Tensor> predictor_parameters() const;
@@ -96,6 +110,8 @@ class GuidanceModelImpl : public torch::nn::Module {
   torch::Tensor transition(const torch::Tensor& obs, const torch::Tensor& joint_action);
   torch::Tensor reward(const torch::Tensor& obs, const torch::Tensor& joint_action);
   torch::Tensor value(const torch::Tensor& obs);
+  // [B] 1 for the rows the split is tested on.
+  torch::Tensor split_rows(const GuidanceBatch& batch) const;
 
   GuidanceModelOptions options_;
   torch::Tensor split_logits_;  // [types, ties, 3] (ties = O untied)

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# utopia inspect-filter on a small UTOPIA run of mmdp with distractors: the group table
-# and the per-feature table in text, the same numbers in --json, an earlier checkpoint by
-# name; a model-free run, a d* outside 1..D and a purity power below 1 are refused with
-# exit code 2.
+# utopia inspect-filter on a small UTOPIA run of mmdp with distractors: the group table,
+# the per-feature table and the drop test in text, the same numbers in --json, an earlier
+# checkpoint by name; a model-free run, a d* outside 1..D and a purity power below 1 are
+# refused with exit code 2.
 set -euo pipefail
 utopia=$1 experiments=$2 dir=$3
 rm -rf "$dir" && mkdir -p "$dir"
@@ -48,6 +48,28 @@ for line in text:
         if value is not None:
             assert abs(float(parts[1]) - value) < 6e-4, (parts, value)
         assert abs(float(parts[2]) - report["split"][parts[0]][0]) < 6e-4
+# the drop test: mmdp's groups, its three kinds of task entity and the split's parts, each
+# with how many features it drops; the text's rows are the JSON's figures
+drop = report["drop_test"]
+assert drop["split_test"] == "divergence", drop["split_test"]
+names = [s["dropped"] for s in drop["sets"]]
+assert names == ["nothing", "everything", "task", "distractor", "task: own", "task: mate",
+                 "task: time", "split: y", "split: z"], names
+features = {s["dropped"]: s["features"] for s in drop["sets"]}
+assert (features["nothing"], features["everything"], features["task"]) == (0, 15, 11), features
+assert (features["distractor"], features["task: own"], features["task: time"]) == (4, 5, 1)
+assert 0 < features["split: y"] < 15 and 0 < features["split: z"] < 15, features
+rows = {s["dropped"]: s for s in drop["sets"]}
+assert all(s["rows"] == rows["nothing"]["rows"] > 0 for s in drop["sets"])
+assert rows["everything"]["value"] != rows["nothing"]["value"]
+header = next(i for i, l in enumerate(text) if l.startswith("the split's test on sets of features"))
+assert text[header + 1].split() == ["dropped", "features", "transition", "reward", "value"]
+for line in text[header + 2:header + 2 + len(names)]:
+    name, values = line[:26].strip(), [float(v) for v in line[26:].split()]
+    s = rows[name]
+    assert abs(values[0] - s["features"]) < 0.051, (line, s)
+    for v, key in zip(values[1:], ["transition", "reward", "value"]):
+        assert abs(v - s[key]) <= 5e-4 * abs(s[key]) + 1e-12, (line, key, s[key])
 PY
 
 # --checkpoint: an earlier checkpoint is read instead of the latest, and named in the header.

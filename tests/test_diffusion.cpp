@@ -229,6 +229,61 @@ TEST_CASE("the held-out split test trains the predictors on one half, tests on t
   REQUIRE_THROWS_WITH(held_out->losses(b), Catch::Contains("needs batch.held_out"));
 }
 
+TEST_CASE("the drop test: the predictors' errors with a set dropped, on the split's rows",
+          "[modules][guidance]") {
+  torch::NoGradGuard no_grad;
+  auto divergence = small_guidance_model(modules::SplitTest::divergence);
+  auto held_out = small_guidance_model(modules::SplitTest::held_out);  // the same weights
+  const modules::GuidanceBatch b = small_guidance_batch();
+  const auto ones = torch::ones({3});
+
+  // Nothing dropped, every real row: the predictors' own training losses, to the bit.
+  const auto all = divergence->errors_with(b, ones);
+  const auto l = divergence->losses(b);
+  CHECK(all.transition == l.transition);
+  CHECK(all.reward == l.reward);
+  CHECK(all.value == l.value);
+  CHECK(all.rows == 5.0);
+
+  // Held out: the same errors over the held-out episodes' real rows only (1 and 3).
+  modules::GuidanceBatch tested = b;
+  tested.mask = b.mask * b.held_out;
+  const auto h = held_out->errors_with(b, ones), t = divergence->errors_with(tested, ones);
+  CHECK(h.transition == t.transition);
+  CHECK(h.reward == t.reward);
+  CHECK(h.value == t.value);
+  CHECK(h.rows == 2.0);
+
+  // A dropped feature sits at its mean (0 on normalised features), for every agent ([O])
+  // or for one ([N, O]).
+  modules::GuidanceBatch zeroed = b;
+  zeroed.obs = b.obs.clone();
+  zeroed.obs.select(2, 1).zero_();
+  const auto d = divergence->errors_with(b, torch::tensor({1.f, 0.f, 1.f}));
+  const auto z = divergence->errors_with(zeroed, ones);
+  CHECK(d.transition == z.transition);
+  CHECK(d.reward == z.reward);
+  CHECK(d.value == z.value);
+  CHECK(d.reward != all.reward);
+  zeroed.obs = b.obs.clone();
+  zeroed.obs.select(1, 1).select(1, 2).zero_();
+  const auto one_agent =
+      divergence->errors_with(b, torch::tensor({{1.f, 1.f, 1.f}, {1.f, 1.f, 0.f}}));
+  CHECK(one_agent.value == divergence->errors_with(zeroed, ones).value);
+
+  // By hand: an R whose weights are all zero predicts 0, so its error is the mean square of
+  // the real rows' rewards.
+  for (auto& p : divergence->predictor_parameters()) p.zero_();
+  double sum = 0;
+  for (int64_t row : {0, 1, 2, 3, 5}) sum += std::pow(b.reward[row].item<double>(), 2);
+  CHECK(divergence->errors_with(b, ones).reward == Approx(sum / 5).epsilon(1e-6));
+
+  modules::GuidanceBatch no_halves = b;
+  no_halves.held_out = torch::Tensor();
+  REQUIRE_THROWS_WITH(held_out->errors_with(no_halves, ones),
+                      Catch::Contains("needs batch.held_out"));
+}
+
 TEST_CASE("random contexts: R and V see the kept features, T the whole observation",
           "[modules][guidance]") {
   modules::GuidanceModel model = small_guidance_model(modules::SplitTest::held_out);

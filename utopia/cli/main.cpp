@@ -335,6 +335,20 @@ int cmd_inspect_filter(const std::string& run_dir, const std::string& which,
     }
     std::printf("  %-24s %11s%s\n", feature.c_str(), kept.c_str(), split.c_str());
   }
+  if (report.contains("drop_test")) {
+    const json& drop = report["drop_test"];
+    std::printf(
+        "the split's test on sets of features: the guidance predictors' mean squared error with "
+        "the set dropped to its mean, %s rows (%.0f)\n",
+        drop["split_test"] == "held_out" ? "on the held-out episodes'" : "on the replay's",
+        drop["sets"][0]["rows"].get<double>());
+    std::printf("  %-24s %8s %11s %11s %11s\n", "dropped", "features", "transition", "reward",
+                "value");
+    for (const json& set : drop["sets"])
+      std::printf("  %-24s %8.1f %11.4g %11.4g %11.4g\n", set["dropped"].get<std::string>().c_str(),
+                  set["features"].get<double>(), set["transition"].get<double>(),
+                  set["reward"].get<double>(), set["value"].get<double>());
+  }
   return 0;
 }
 

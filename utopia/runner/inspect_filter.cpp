@@ -1,5 +1,9 @@
 #include "utopia/runner/inspect_filter.h"
 
+#include <algorithm>
+#include <cctype>
+#include <numeric>
+
 #include <ATen/CPUGeneratorImpl.h>
 #include <fmt/format.h>
 #include <torch/torch.h>
@@ -9,6 +13,66 @@
 #include "utopia/core/errors.h"
 
 namespace utopia::runner {
+
+namespace {
+
+// A task feature's kind of entity: its name up to the first '_', without the unit's
+// number ("enemy3_dx" -> "enemy", "own_health" -> "own", "time" -> "time").
+std::string entity_kind(const std::string& feature) {
+  std::string kind = feature.substr(0, feature.find('_'));
+  while (kind.size() > 1 && std::isdigit(static_cast<unsigned char>(kind.back()))) kind.pop_back();
+  return kind;
+}
+
+// The split's own test applied to whole sets of features: the guidance predictors' errors
+// against the real targets with each set dropped to its mean (nothing; everything; each
+// feature group; each kind of task entity; the split's y and z parts as it weighs them).
+nlohmann::json drop_test(modules::GuidanceModelImpl& guidance, const modules::GuidanceBatch& batch,
+                         const torch::Tensor& split,
+                         const std::vector<envs::ObsFeatureGroup>& groups,
+                         const std::vector<std::string>& feature_names) {
+  const auto obs_dim = static_cast<int64_t>(feature_names.size());
+  std::vector<std::pair<std::string, std::vector<int64_t>>> sets = {{"nothing", {}}};
+  std::vector<int64_t> all(static_cast<size_t>(obs_dim));
+  std::iota(all.begin(), all.end(), int64_t{0});
+  sets.emplace_back("everything", all);
+  for (const auto& g : groups) sets.emplace_back(g.name, g.features);
+  std::vector<std::pair<std::string, std::vector<int64_t>>> kinds;
+  for (const auto& g : groups) {
+    if (g.name != "task") continue;
+    for (int64_t f : g.features) {
+      const std::string kind = "task: " + entity_kind(feature_names[static_cast<size_t>(f)]);
+      auto it =
+          std::find_if(kinds.begin(), kinds.end(), [&](const auto& k) { return k.first == kind; });
+      if (it == kinds.end()) it = kinds.insert(kinds.end(), {kind, {}});
+      it->second.push_back(f);
+    }
+  }
+  if (kinds.size() > 1) sets.insert(sets.end(), kinds.begin(), kinds.end());
+
+  // `features`: how many features the set drops, its weights summed (mean over agents).
+  const auto row = [&](const std::string& name, const torch::Tensor& keep) {
+    const modules::PredictorErrors e = guidance.errors_with(batch, keep);
+    const double features = (1 - keep).sum(-1).mean().item<double>();
+    return nlohmann::json{
+        {"dropped", name},    {"features", features}, {"transition", e.transition},
+        {"reward", e.reward}, {"value", e.value},     {"rows", e.rows}};
+  };
+  nlohmann::json out = {{"split_test", guidance.options().split_test == modules::SplitTest::held_out
+                                           ? "held_out"
+                                           : "divergence"}};
+  for (const auto& [name, features] : sets) {
+    auto keep = torch::ones({obs_dim});
+    if (!features.empty()) keep.index_fill_(0, torch::tensor(features, torch::kInt64), 0.0);
+    out["sets"].push_back(row(name, keep));
+  }
+  // [N, O] per agent, as the split's y and z tests drop them
+  out["sets"].push_back(row("split: y", split.select(2, 0) + split.select(2, 2)));
+  out["sets"].push_back(row("split: z", split.select(2, 0) + split.select(2, 1)));
+  return out;
+}
+
+}  // namespace
 
 nlohmann::json inspect_filter(algos::Algorithm& trained, const envs::EnvSpec& spec,
                               const InspectFilterOptions& o) {
@@ -117,6 +181,9 @@ nlohmann::json inspect_filter(algos::Algorithm& trained, const envs::EnvSpec& sp
       report["split"][feature_names[static_cast<size_t>(f)]] = {split[0][f][0].item<double>(),
                                                                 split[0][f][1].item<double>(),
                                                                 split[0][f][2].item<double>()};
+  if (modules::GuidanceModelImpl* guidance = algorithm.purifier().guidance_model())
+    report["drop_test"] = drop_test(*guidance, algorithm.replay_guidance_batch(o.episodes), split,
+                                    groups, feature_names);
   return report;
 }
 

@@ -33,7 +33,13 @@ struct InspectFilterOptions {
 // A JSON report: {"purifier": kind, "features": [name of each observation feature, in
 // order], "groups": [{name, features}], "sweep": [{purify_from, scale, purity_power,
 // step, sensitivity: {group: value}, feature_sensitivity: {feature: value or null}}],
-// "split": {feature: [w_x, w_y, w_z] of agent 0} }. A feature's sensitivity is measured
+// "split": {feature: [w_x, w_y, w_z] of agent 0}, "drop_test": {split_test, sets: [{dropped,
+// features, transition, reward, value, rows}]} }. The drop test (UTOPIA's guided purifier
+// only) is the split's own test on whole sets of features: the guidance predictors' mean
+// squared errors against the real targets, on the rows the split is tested on, with a set
+// dropped to its mean ("nothing", "everything", each group, each kind of task entity as
+// "task: enemy", and the split's y and z parts as it weighs them; `features` counts what a
+// set drops, summed over its weights). A feature's sensitivity is measured
 // under its group's resampling: mean |change of its purified value| / mean |change of its
 // input| over rows and agents (null when its input never changes); a group's is the same
 // ratio over all its features.

@@ -308,7 +308,7 @@ modules::PickedRows ModelBased::at_most_batch_rows(const torch::Tensor& rows,
   return picked;
 }
 
-modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
+modules::GuidanceBatch ModelBased::all_guidance_rows(const Sample& s) const {
   const int64_t steps = s.data.actions.size(1);
   modules::GuidanceBatch g;
   g.obs = s.x0.slice(1, 0, steps).flatten(0, 1);
@@ -321,6 +321,15 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
   // replay, whole episodes, so a predictor cannot carry a distractor's run across).
   auto odd_slot = torch::tensor(s.slots, torch::kInt64).remainder(2).to(torch::kFloat32);
   g.held_out = odd_slot.unsqueeze(1).expand({odd_slot.size(0), steps}).flatten();
+  return g;
+}
+
+modules::GuidanceBatch ModelBased::replay_guidance_batch(int64_t max_episodes) {
+  return all_guidance_rows(sample_batch(replay_.sample_slots(max_episodes, rng_)));
+}
+
+modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
+  modules::GuidanceBatch g = all_guidance_rows(s);
   const auto filled = g.mask.nonzero().squeeze(1);
   const modules::PickedRows picked = at_most_batch_rows(filled, rank_rows(filled.size(0), group_));
   for (auto* t :

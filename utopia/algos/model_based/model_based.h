@@ -71,6 +71,9 @@ class ModelBased final : public Algorithm {
   // Normalised observations and purifier contexts of every observed step of up to
   // `max_episodes` replay episodes: ([R, N, O], [R, N, C]).
   std::pair<torch::Tensor, torch::Tensor> replay_rows(int64_t max_episodes);
+  // The guidance model's transitions (every real step) of up to `max_episodes` replay
+  // episodes, as its training batches hold them but not subsampled.
+  modules::GuidanceBatch replay_guidance_batch(int64_t max_episodes);
 
  private:
   struct Sample {
@@ -92,6 +95,10 @@ class ModelBased final : public Algorithm {
   // [B, T+1, N, O]; the noise's rows are the valid steps.
   torch::Tensor purify_valid(const Sample& s, const modules::BatchNoise& noise);
   WorldModelBatch world_model_batch(const Sample& s, const torch::Tensor& s_hat) const;
+  // Every step of `s` as the guidance model's transitions (all_guidance_rows), then a
+  // random subset of at most diffusion.batch_rows / N of the real ones, with the random
+  // contexts of guidance.context_dropout (guidance_batch).
+  modules::GuidanceBatch all_guidance_rows(const Sample& s) const;
   modules::GuidanceBatch guidance_batch(const Sample& s);
   // A random subset of `rows` (indices of steps, laid out among the ranks' as `layout`)
   // of at most diffusion.batch_rows / N over all ranks: this rank's part, and where it

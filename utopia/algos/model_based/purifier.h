@@ -91,6 +91,8 @@ class Purifier {
   virtual std::vector<std::string> metric_names() const { return {}; }
   // [N, O, 3] split weights (w_x, w_y, w_z), detached; undefined without guidance.
   virtual torch::Tensor split_weights() const { return torch::Tensor(); }
+  // The guidance model that trains the split (null for kinds without one).
+  virtual modules::GuidanceModelImpl* guidance_model() { return nullptr; }
 
   // Modules and optimisers by name, for checkpoints and digests.
   virtual std::vector<std::pair<std::string, torch::nn::Module*>> modules();
@@ -174,6 +176,7 @@ class GuidedDiffusionPurifier final : public DiffusionPurifier {
                        int64_t update) override;
   std::vector<std::string> metric_names() const override;
   torch::Tensor split_weights() const override;
+  modules::GuidanceModelImpl* guidance_model() override { return guidance_.get(); }
   std::vector<std::pair<std::string, torch::nn::Module*>> modules() override;
   std::vector<std::pair<std::string, torch::optim::Optimizer*>> optimizers() override;
 
