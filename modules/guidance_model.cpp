@@ -129,6 +129,18 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
   auto w = agent_weights().unsqueeze(0);  // [1, N, O, 3]
   auto keep_without_y = w.select(3, 0) + w.select(3, 2);
   auto keep_without_z = w.select(3, 0) + w.select(3, 1);
+  if (options_.split_drop == SplitDrop::sample) {
+    if (!in.split_noise.defined())
+      throw std::invalid_argument("GuidanceModel: sampled drops need batch.split_noise");
+    // Binary concrete: sigmoid((logit p + logit u) / t) is near 1 with probability p.
+    const auto gate = [t = options_.gate_temperature](const torch::Tensor& p,
+                                                      const torch::Tensor& u) {
+      const auto q = p.clamp(1e-6, 1 - 1e-6), v = u.clamp(1e-6, 1 - 1e-6);
+      return torch::sigmoid((torch::log(q / (1 - q)) + torch::log(v / (1 - v))) / t);
+    };
+    keep_without_y = gate(keep_without_y, in.split_noise.select(3, 0));
+    keep_without_z = gate(keep_without_z, in.split_noise.select(3, 1));
+  }
   auto y_term = masked_mean(
       (transition(keep_without_y * in.obs, in.joint_action) - t_target).pow(2).sum({1, 2}),
       split_rows);

@@ -34,6 +34,19 @@ enum class SplitTest {
   held_out,    // against the real targets, on rows the predictors are not trained on
 };
 
+// How the split's tests drop a part of the observation.
+enum class SplitDrop {
+  // Scaled: the test's input is (w_x + w_z) o or (w_x + w_y) o (the design's). A feature
+  // shrunk by half often predicts as well as a whole one, so the bottleneck can push a
+  // needed feature out of x a little at a time.
+  scale,
+  // Sampled: each feature is kept whole or dropped to its mean, with the weight as the
+  // probability of keeping it, through a relaxed Bernoulli gate (binary concrete,
+  // temperature gate_temperature) so the split still gets a gradient. The test then prices
+  // what removing a feature costs.
+  sample,
+};
+
 struct GuidanceModelOptions {
   int64_t n_agents = 0;
   int64_t obs_dim = 0;
@@ -44,6 +57,8 @@ struct GuidanceModelOptions {
   double initial_x_logit =
       2.0;  // w_x starts at e^2 / (e^2 + 2) = 0.79: little purification untrained
   SplitTest split_test = SplitTest::divergence;
+  SplitDrop split_drop = SplitDrop::scale;
+  double gate_temperature = 0.5;  // SplitDrop::sample
   // Per feature, the split decision it shares (0..ties-1, every index used): one logit
   // triple per tie, so features that describe one entity go to x, y or z together. Empty:
   // every feature decides alone (the design's).
@@ -67,6 +82,8 @@ struct GuidanceBatch {
   // another one duplicates still counts in the rows where the other is missing. Undefined:
   // every feature is kept.
   torch::Tensor predictor_keep, split_keep;
+  // [B, N, O, 2] uniform draws in (0, 1) for the y and z tests' gates (SplitDrop::sample).
+  torch::Tensor split_noise;
 };
 
 // The predictors' mean squared errors against the real targets (T's summed over the

@@ -284,6 +284,70 @@ TEST_CASE("the drop test: the predictors' errors with a set dropped, on the spli
                       Catch::Contains("needs batch.held_out"));
 }
 
+TEST_CASE("sampled drops: the split's tests see each feature through a concrete gate",
+          "[modules][guidance]") {
+  auto model = [] {
+    torch::manual_seed(5);
+    modules::GuidanceModelOptions o;
+    o.n_agents = 2;
+    o.obs_dim = 3;
+    o.n_actions = 2;
+    o.hidden = 8;
+    o.split_test = modules::SplitTest::held_out;
+    o.split_drop = modules::SplitDrop::sample;
+    return modules::GuidanceModel(o);
+  }();
+  modules::GuidanceBatch b = small_guidance_batch();
+  const double beta = 1e-2;
+  {
+    // w = (0.6, 0.2, 0.2): each test keeps a feature with probability 0.8. At u = 1/2 the
+    // gate is sigmoid(logit(0.8) / 0.5) = sigmoid(2 ln 4) = 16 / 17 for every feature.
+    torch::NoGradGuard no_grad;
+    model->split_parameters()[0].copy_(
+        torch::tensor({std::log(0.6f), std::log(0.2f), std::log(0.2f)}).expand({1, 3, 3}));
+  }
+  b.split_noise = torch::full({6, 2, 3, 2}, 0.5);
+  const auto gated = torch::full({3}, 16.0 / 17.0);
+  const modules::PredictorErrors e = model->errors_with(b, gated);
+  auto l = model->losses(b);
+  CHECK(l.split.item<double>() ==
+        Approx(e.transition + e.reward + e.value + beta * 0.6 * 6).epsilon(1e-5));
+
+  // Random draws: the y test's gate from w_x + w_z, the z test's from w_x + w_y.
+  b.split_noise = torch::rand({6, 2, 3, 2});
+  torch::Tensor w_x, w_y, w_z;
+  {
+    torch::NoGradGuard no_grad;
+    model->split_parameters()[0].copy_(torch::randn({1, 3, 3}));
+    const auto w = model->agent_weights();  // [N, O, 3]
+    w_x = w.select(2, 0), w_y = w.select(2, 1), w_z = w.select(2, 2);
+  }
+  const auto gate = [](const torch::Tensor& p, const torch::Tensor& u) {
+    return torch::sigmoid((torch::log(p / (1 - p)) + torch::log(u / (1 - u))) / 0.5);
+  };
+  const auto y = model->errors_with(b, gate(w_x + w_z, b.split_noise.select(3, 0)));
+  const auto z = model->errors_with(b, gate(w_x + w_y, b.split_noise.select(3, 1)));
+  l = model->losses(b);
+  CHECK(l.split.item<double>() ==
+        Approx(y.transition + z.reward + z.value + beta * w_x.sum().item<double>()).epsilon(1e-5));
+  // The gate carries the split's gradient.
+  model->split_parameters()[0].mutable_grad() = torch::Tensor();
+  l.split.backward();
+  CHECK(model->split_parameters()[0].grad().abs().sum().item<double>() > 0);
+
+  b.split_noise = torch::Tensor();
+  REQUIRE_THROWS_WITH(model->losses(b), Catch::Contains("need batch.split_noise"));
+  auto config = [](const char* drop) {
+    return nlohmann::json{{"env", {{"name", "mmdp"}}},
+                          {"algo", {{"name", "utopia"}, {"guidance", {{"split_drop", drop}}}}}};
+  };
+  REQUIRE(
+      runner::parse_experiment(config("sample"), "x").config["algo"]["guidance"]["split_drop"] ==
+      "sample");
+  REQUIRE_THROWS_WITH(runner::parse_experiment(config("drop"), "x"),
+                      Catch::Contains("algo.guidance.split_drop"));
+}
+
 TEST_CASE("random contexts: R and V see the kept features, T the whole observation",
           "[modules][guidance]") {
   modules::GuidanceModel model = small_guidance_model(modules::SplitTest::held_out);

@@ -308,6 +308,8 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
       config["algo"]["behaviour"]["entropy_decay_env_steps"] = 300;
       config["algo"]["behaviour"]["actor_input"] = "decoded";
       config["algo"]["behaviour"]["advantage_scale"] = "return_range";
+      // and the split tested with sampled drops, whose gates draw from the update generator
+      config["algo"]["guidance"]["split_drop"] = "sample";
     }
     if (real) {  // the update on real episodes every 3 (some pending at the stop), which
                  // a KL target can stop early

@@ -340,6 +340,11 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
     g.predictor_keep = noise.rand(g.obs.sizes().vec()).ge(q).to(torch::kFloat32);
     g.split_keep = noise.rand(g.obs.sizes().vec()).ge(q).to(torch::kFloat32);
   }
+  if (options_.guidance.split_drop == modules::SplitDrop::sample) {
+    std::vector<int64_t> shape = g.obs.sizes().vec();
+    shape.push_back(2);
+    g.split_noise = update_noise(picked.layout).rand(shape);
+  }
   return g;
 }
 

@@ -89,6 +89,10 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
       g.enum_choice("split_tying", o.guidance.split_tying,
                     {{"feature", SplitTying::feature}, {"entity", SplitTying::entity}});
   o.guidance.context_dropout = g.real("context_dropout", o.guidance.context_dropout, 0.0, 0.95);
+  o.guidance.split_drop =
+      g.enum_choice("split_drop", o.guidance.split_drop,
+                    {{"scale", modules::SplitDrop::scale}, {"sample", modules::SplitDrop::sample}});
+  o.guidance.gate_temperature = g.real("gate_temperature", o.guidance.gate_temperature, 0.01, 10.0);
   if (o.guidance.context_dropout > 0 && o.guidance.split_test != modules::SplitTest::held_out)
     throw ConfigError(g.key_path("context_dropout") +
                       ": needs guidance.split_test \"held_out\" (the random contexts are "

@@ -113,6 +113,10 @@ struct GuidanceConfig {
   // share one, so the bottleneck cannot keep one of several redundant features and drop
   // the rest.
   SplitTying split_tying = SplitTying::feature;
+  // How the split's tests drop a part: scaled by its weights (the design's) or sampled
+  // whole with them as probabilities (modules::SplitDrop).
+  modules::SplitDrop split_drop = modules::SplitDrop::scale;
+  double gate_temperature = 0.5;  // the sampled drops' relaxed Bernoulli
 };
 
 struct WorldModelConfig {

@@ -217,6 +217,8 @@ GuidedDiffusionPurifier::GuidedDiffusionPurifier(const ModelBasedOptions& option
   g.hidden = options.guidance.hidden;
   g.beta = options.guidance.beta;
   g.split_test = options.guidance.split_test;
+  g.split_drop = options.guidance.split_drop;
+  g.gate_temperature = options.guidance.gate_temperature;
   if (options.guidance.split_tying == SplitTying::entity) g.feature_tie = shape_.feature_entity;
   guidance_ = modules::GuidanceModel(g);
   predictor_optimizer_ = std::make_unique<torch::optim::Adam>(
