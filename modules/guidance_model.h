@@ -82,7 +82,8 @@ struct GuidanceBatch {
   // another one duplicates still counts in the rows where the other is missing. Undefined:
   // every feature is kept.
   torch::Tensor predictor_keep, split_keep;
-  // [B, N, O, 2] uniform draws in (0, 1) for the y and z tests' gates (SplitDrop::sample).
+  // [B, N or 1, O, 2] uniform draws in (0, 1) for the y and z tests' gates
+  // (SplitDrop::sample); with 1, every agent's feature f shares its row's draw.
   torch::Tensor split_noise;
 };
 

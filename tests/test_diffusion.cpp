@@ -330,6 +330,13 @@ TEST_CASE("sampled drops: the split's tests see each feature through a concrete 
   l = model->losses(b);
   CHECK(l.split.item<double>() ==
         Approx(y.transition + z.reward + z.value + beta * w_x.sum().item<double>()).epsilon(1e-5));
+  // One draw per row and feature, shared by the agents, is the per-agent draw with the
+  // agents' draws equal.
+  const auto shared = torch::rand({6, 1, 3, 2});
+  b.split_noise = shared;
+  const double one_draw = model->losses(b).split.item<double>();
+  b.split_noise = shared.expand({6, 2, 3, 2}).contiguous();
+  CHECK(model->losses(b).split.item<double>() == one_draw);
   // The gate carries the split's gradient.
   model->split_parameters()[0].mutable_grad() = torch::Tensor();
   l.split.backward();

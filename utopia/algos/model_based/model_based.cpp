@@ -341,9 +341,12 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
     g.split_keep = noise.rand(g.obs.sizes().vec()).ge(q).to(torch::kFloat32);
   }
   if (options_.guidance.split_drop == modules::SplitDrop::sample) {
-    std::vector<int64_t> shape = g.obs.sizes().vec();
-    shape.push_back(2);
-    g.split_noise = update_noise(picked.layout).rand(shape);
+    // One draw per row and feature for all agents: the split is shared by an agent type
+    // and purifies every agent's feature alike, so its test drops the feature for all of
+    // them at once. Drawn per agent, the other agents' copy of a unit's features would
+    // stand in for a dropped one (on 8m, 7 of them), and the test would price nothing.
+    const int64_t rows = g.obs.size(0), features = g.obs.size(2);
+    g.split_noise = update_noise(picked.layout).rand({rows, 1, features, 2});
   }
   return g;
 }
