@@ -165,7 +165,8 @@ TEST_CASE("guided sampling pulls a noise feature to its mean and keeps a task fe
 namespace {
 // A guidance model of 2 agents, 3 features and 2 actions (weights from seed 5), and a
 // batch of 6 random rows (seed 6): 5 real, 2 of them held out.
-modules::GuidanceModel small_guidance_model(modules::SplitTest test) {
+modules::GuidanceModel small_guidance_model(modules::SplitTest test,
+                                            modules::SplitDrop drop = modules::SplitDrop::scale) {
   torch::manual_seed(5);
   modules::GuidanceModelOptions o;
   o.n_agents = 2;
@@ -173,6 +174,7 @@ modules::GuidanceModel small_guidance_model(modules::SplitTest test) {
   o.n_actions = 2;
   o.hidden = 8;
   o.split_test = test;
+  o.split_drop = drop;
   return modules::GuidanceModel(o);
 }
 
@@ -286,17 +288,7 @@ TEST_CASE("the drop test: the predictors' errors with a set dropped, on the spli
 
 TEST_CASE("sampled drops: the split's tests see each feature through a concrete gate",
           "[modules][guidance]") {
-  auto model = [] {
-    torch::manual_seed(5);
-    modules::GuidanceModelOptions o;
-    o.n_agents = 2;
-    o.obs_dim = 3;
-    o.n_actions = 2;
-    o.hidden = 8;
-    o.split_test = modules::SplitTest::held_out;
-    o.split_drop = modules::SplitDrop::sample;
-    return modules::GuidanceModel(o);
-  }();
+  auto model = small_guidance_model(modules::SplitTest::held_out, modules::SplitDrop::sample);
   modules::GuidanceBatch b = small_guidance_batch();
   const double beta = 1e-2;
   {
