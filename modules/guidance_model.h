@@ -113,8 +113,8 @@ class GuidanceModelImpl : public torch::nn::Module {
   torch::Tensor noise_weight() const;
   GuidanceLosses losses(const GuidanceBatch& batch);
   // The split's test with a chosen part dropped: the predictors' errors when every
-  // observation is multiplied by `keep` ([O] or [N, O], 1 keeps a feature, 0 drops it to
-  // its mean), on the rows the split is tested on (the held-out episodes under
+  // observation is multiplied by `keep` ([O], [N, O] or [B, N, O]; 1 keeps a feature, 0
+  // drops it to its mean), on the rows the split is tested on (the held-out episodes under
   // SplitTest::held_out, else every real row). Dropping a whole group of features at once
   // shows what it costs T, R and V, e.g. whether R and V predict as well without a task
   // entity as with it (inspect-filter).
