@@ -137,6 +137,7 @@ add_library(utopia_lib STATIC
   utopia/runner/trainer_state.cpp
   utopia/runner/trainer.cpp
   utopia/runner/load_run.cpp
+  utopia/runner/fork.cpp
   utopia/runner/compute_info.cpp
   utopia/runner/inspect_filter.cpp
   utopia/runner/evaluate.cpp

@@ -24,7 +24,7 @@ add_executable(test_lib test_qmix_modules.cpp test_td_lambda.cpp test_experiment
                         test_scripted.cpp test_distributed.cpp test_batch_noise.cpp
                         test_episode_buffer.cpp test_bench.cpp test_compute_info.cpp
                         test_real_episodes.cpp test_weight_average.cpp test_inspect_filter.cpp
-                        test_evaluate_checkpoints.cpp)
+                        test_evaluate_checkpoints.cpp test_fork.cpp)
 target_link_libraries(test_lib PRIVATE utopia_lib utopia_catch_main)
 target_compile_definitions(test_lib PRIVATE UTOPIA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 utopia_warnings(test_lib)

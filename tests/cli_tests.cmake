@@ -41,6 +41,10 @@ utopia_cli_test(envbench_zero_steps 2 "--steps: Value 0 not in range 1 to 109951
 add_test(NAME cli.run_eval_resume
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_run_eval_resume.sh ${UTOPIA_BIN}
                  ${EXPERIMENTS}/mmdp_qmix.json ${CLI_WORK}/run_eval_resume)
+# utopia fork: the same numbers without changes, changes that take effect, refusals.
+add_test(NAME cli.fork
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_fork.sh ${UTOPIA_BIN}
+                 ${EXPERIMENTS}/mmdp_qmix.json ${CLI_WORK}/fork)
 # SIGTERM saves a checkpoint (exit 130) and the run resumes to its budget.
 add_test(NAME cli.sigterm_resume
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_sigterm_resume.sh ${UTOPIA_BIN}
@@ -65,7 +69,7 @@ add_test(NAME cli.distributed
 add_test(NAME cli.inspect_filter
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_inspect_filter.sh ${UTOPIA_BIN} ${EXPERIMENTS}
                  ${CLI_WORK}/inspect_filter)
-set_tests_properties(cli.run_eval_resume cli.sigterm_resume cli.hardening cli.signals cli.bench
+set_tests_properties(cli.run_eval_resume cli.fork cli.sigterm_resume cli.hardening cli.signals cli.bench
                      cli.distributed cli.inspect_filter PROPERTIES TIMEOUT 300)
 # utopia bench --launcher slurm on a one-node Slurm started for the test (root and
 # Debian's slurmctld, slurmd, slurm-client and munge; skipped without them).

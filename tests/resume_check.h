@@ -16,6 +16,28 @@
 
 namespace utopia::test {
 
+// A run's metrics rows without the columns that measure time.
+inline std::vector<MetricRow> timeless_rows(const std::string& run_dir) {
+  auto rows = read_metrics_jsonl((std::filesystem::path(run_dir) / "metrics.jsonl").string());
+  for (auto& row : rows)
+    for (auto it = row.begin(); it != row.end();)
+      it = (it->first == "wall_seconds" || it->first == "charts/SPS" ||
+            it->first.rfind("time/", 0) == 0)
+               ? row.erase(it)
+               : std::next(it);
+  return rows;
+}
+
+// The parameters of a run directory's latest checkpoint.
+inline std::vector<float> final_parameters(const runner::Experiment& x,
+                                           const std::string& run_dir) {
+  auto algorithm = x.make_algorithm(x.make_env()->spec(), 0);
+  runner::load_algorithm(
+      list_checkpoints((std::filesystem::path(run_dir) / "checkpoints").string()).back().path,
+      x.config, *algorithm);
+  return algorithm->parameter_snapshot();
+}
+
 struct ResumeComparison {
   bool full_finished = false, stopped_early = false, resumed_finished = false;
   bool stopped_mid_batch = false;                  // the stop came between a batch's updates
@@ -40,26 +62,10 @@ inline ResumeComparison compare_resume(const runner::Experiment& x, const std::s
   auto resume = quiet;
   resume.resume = true;
   c.resumed_finished = runner::train(x, parts, resume).finished;
-  auto rows = [](const std::string& dir) {
-    auto out = read_metrics_jsonl((fs::path(dir) / "metrics.jsonl").string());
-    for (auto& row : out)
-      for (auto it = row.begin(); it != row.end();)
-        it = (it->first == "wall_seconds" || it->first == "charts/SPS" ||
-              it->first.rfind("time/", 0) == 0)
-                 ? row.erase(it)
-                 : std::next(it);
-    return out;
-  };
-  c.full_rows = rows(full);
-  c.resumed_rows = rows(parts);
-  auto parameters = [&](const std::string& dir) {
-    auto algorithm = x.make_algorithm(x.make_env()->spec(), 0);
-    runner::load_algorithm(list_checkpoints((fs::path(dir) / "checkpoints").string()).back().path,
-                           x.config, *algorithm);
-    return algorithm->parameter_snapshot();
-  };
-  c.full_parameters = parameters(full);
-  c.resumed_parameters = parameters(parts);
+  c.full_rows = timeless_rows(full);
+  c.resumed_rows = timeless_rows(parts);
+  c.full_parameters = final_parameters(x, full);
+  c.resumed_parameters = final_parameters(x, parts);
   return c;
 }
 

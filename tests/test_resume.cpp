@@ -19,6 +19,9 @@
 
 using namespace utopia;
 namespace fs = std::filesystem;
+using test::final_parameters;
+using test::same_rows;
+using test::timeless_rows;
 
 namespace {
 
@@ -26,35 +29,6 @@ runner::TrainerOptions quiet() {
   runner::TrainerOptions o;
   o.quiet = true;
   return o;
-}
-
-// Rows without the fields that measure time.
-std::vector<MetricRow> timeless_rows(const std::string& run_dir) {
-  auto rows = read_metrics_jsonl((fs::path(run_dir) / "metrics.jsonl").string());
-  for (auto& row : rows) {
-    row.erase("wall_seconds");
-    row.erase("charts/SPS");
-  }
-  return rows;
-}
-
-bool same_rows(const std::vector<MetricRow>& a, const std::vector<MetricRow>& b) {
-  if (a.size() != b.size()) return false;
-  for (size_t i = 0; i < a.size(); ++i) {
-    if (a[i].size() != b[i].size()) return false;
-    for (const auto& [key, value] : a[i]) {
-      double other = b[i].at(key);
-      if (!(value == other || (std::isnan(value) && std::isnan(other)))) return false;
-    }
-  }
-  return true;
-}
-
-std::vector<float> final_parameters(const runner::Experiment& x, const std::string& run_dir) {
-  auto algorithm = x.make_algorithm(x.make_env()->spec(), 0);
-  auto latest = list_checkpoints((fs::path(run_dir) / "checkpoints").string()).back().path;
-  runner::load_algorithm(latest, x.config, *algorithm);
-  return algorithm->parameter_snapshot();
 }
 
 // Env steps of the checkpoints the last session of a run wrote, from its log.txt

@@ -1,7 +1,13 @@
 #include "utopia/algos/serialize.h"
 
+#include <memory>
 #include <sstream>
+#include <stdexcept>
+#include <utility>
+#include <vector>
 
+#include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <torch/torch.h>
 
 namespace utopia::algos {
@@ -43,9 +49,25 @@ void write_module(torch::serialize::OutputArchive& archive, const std::string& k
 
 void read_module(torch::serialize::InputArchive& archive, const std::string& key,
                  torch::nn::Module& module) {
+  // LibTorch's load replaces each tensor whole, shape included, without a check: a
+  // checkpoint of another width would load and fail later, or not at all.
+  const auto shapes = [&module] {
+    std::vector<std::pair<std::string, std::vector<int64_t>>> out;
+    for (const auto& p : module.named_parameters())
+      out.emplace_back(p.key(), p.value().sizes().vec());
+    for (const auto& b : module.named_buffers()) out.emplace_back(b.key(), b.value().sizes().vec());
+    return out;
+  };
+  const auto built = shapes();
   torch::serialize::InputArchive nested;
   archive.read(key, nested);
   module.load(nested);
+  const auto loaded = shapes();
+  for (size_t i = 0; i < built.size(); ++i)
+    if (loaded[i] != built[i])
+      throw std::runtime_error(fmt::format("{}.{} has shape [{}] in the checkpoint, [{}] here", key,
+                                           built[i].first, fmt::join(loaded[i].second, ", "),
+                                           fmt::join(built[i].second, ", ")));
 }
 
 void write_optimizer(torch::serialize::OutputArchive& archive, const std::string& key,
@@ -57,9 +79,17 @@ void write_optimizer(torch::serialize::OutputArchive& archive, const std::string
 
 void read_optimizer(torch::serialize::InputArchive& archive, const std::string& key,
                     torch::optim::Optimizer& optimizer) {
+  std::vector<std::unique_ptr<torch::optim::OptimizerOptions>> options;
+  for (const auto& group : optimizer.param_groups()) options.push_back(group.options().clone());
   torch::serialize::InputArchive nested;
   archive.read(key, nested);
   optimizer.load(nested);
+  auto& groups = optimizer.param_groups();
+  if (groups.size() != options.size())
+    throw std::runtime_error(
+        fmt::format("optimizer \"{}\" has {} parameter groups in the checkpoint, {} here", key,
+                    groups.size(), options.size()));
+  for (size_t i = 0; i < groups.size(); ++i) groups[i].set_options(std::move(options[i]));
 }
 
 void blend_parameters(const torch::nn::Module& src, torch::nn::Module& dst, double tau) {

@@ -24,10 +24,16 @@ void read_rng(torch::serialize::InputArchive& archive, const std::string& key,
 // A module's or an optimiser's state as a nested archive under `key`.
 void write_module(torch::serialize::OutputArchive& archive, const std::string& key,
                   const torch::nn::Module& module);
+// Throws std::runtime_error when a saved tensor's shape is not the built module's (a
+// checkpoint of networks of another width).
 void read_module(torch::serialize::InputArchive& archive, const std::string& key,
                  torch::nn::Module& module);
 void write_optimizer(torch::serialize::OutputArchive& archive, const std::string& key,
                      const torch::optim::Optimizer& optimizer);
+// The optimizer's state (Adam's moments and step counts) from the archive; its options
+// (learning rate, betas, eps) stay the ones it was built with from the config, so a fork
+// that changes them (`utopia fork --set`) takes effect. A resume loses nothing: every
+// scheduled learning rate is set again before each update that uses it.
 void read_optimizer(torch::serialize::InputArchive& archive, const std::string& key,
                     torch::optim::Optimizer& optimizer);
 

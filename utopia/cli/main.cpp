@@ -33,6 +33,7 @@
 #include "utopia/runner/evaluate.h"
 #include "utopia/runner/evaluate_checkpoints.h"
 #include "utopia/runner/experiment.h"
+#include "utopia/runner/fork.h"
 #include "utopia/runner/inspect_filter.h"
 #include "utopia/runner/load_run.h"
 #include "utopia/runner/render.h"
@@ -210,6 +211,14 @@ int cmd_resume(const std::string& run_dir, const ResumeChanges& changes, bool qu
   options.quiet = quiet;
   return finish_training(runner::train(x, run_dir, options), run_dir,
                          !options.group || options.group->rank() == 0);
+}
+
+int cmd_fork(const runner::ForkRequest& request, bool quiet) {
+  runner::PreparedFork fork = runner::prepare_fork(request);
+  runner::TrainerOptions options;
+  options.fork = fork.source;
+  options.quiet = quiet;
+  return finish_training(runner::train(fork.experiment, fork.run_dir, options), fork.run_dir);
 }
 
 // An output file whose directory is missing or read-only fails before the work that fills it.
@@ -596,6 +605,21 @@ int main(int argc, char** argv) {
   resume->add_flag("--quiet", quiet, "no progress line or log on stderr");
   add_distributed(resume);
 
+  runner::ForkRequest fork_request;
+  CLI::App* fork_cmd = app.add_subcommand(
+      "fork", "a new run from another run's checkpoint, with --set changes (one process)");
+  fork_cmd->add_option("run_dir", fork_request.source_run, "the run to fork")->required();
+  fork_cmd
+      ->add_option("--checkpoint", fork_request.checkpoint,
+                   "latest, or a checkpoint file of that run")
+      ->capture_default_str();
+  fork_cmd->add_option("--set", fork_request.overrides,
+                       "override a config key: PATH=VALUE (VALUE is JSON; not env.*, train.seed, "
+                       "train.num_envs)");
+  fork_cmd->add_option("--out", fork_request.out,
+                       "the fork's run directory (default runs/<name>/seed<N>-<time>)");
+  fork_cmd->add_flag("--quiet", quiet, "no progress line or log on stderr");
+
   CLI::App* eval = app.add_subcommand("eval", "greedy evaluation of a saved policy");
   eval->add_option("run_dir", run_dir, "run directory")->required();
   eval->add_option("--episodes", episodes, "episodes (default: the config's eval.episodes)")
@@ -734,6 +758,7 @@ int main(int argc, char** argv) {
       return launch_local_ranks(dist, argc, argv);
     if (run->parsed()) return cmd_run(file, sets, seed, out, quiet, dist);
     if (resume->parsed()) return cmd_resume(run_dir, resume_changes, quiet, dist);
+    if (fork_cmd->parsed()) return cmd_fork(fork_request, quiet);
     if (eval->parsed())
       return cmd_eval(run_dir, episodes, which, eval_sets, eval_csv, eval_actions);
     if (digest->parsed()) return cmd_digest(run_dir, which);

@@ -1,7 +1,9 @@
 #include "utopia/runner/trainer.h"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <utility>
 
 #include <fmt/format.h>
 #include <torch/torch.h>
@@ -81,6 +83,26 @@ Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions option
   st_.eval.next = x.eval.interval;
   st_.log.next = x.log.interval;
   st_.checkpoint.next = x.checkpoint.interval;
+  if (options_.resume && options_.fork)
+    throw std::logic_error("TrainerOptions: resume and fork are exclusive");
+  if (options_.fork) {
+    resumed_from_ = options_.fork->checkpoint;
+    load_state(resumed_from_, options_.fork->config, rank, world);
+    // The fork's own intervals: with them unchanged, these are the clocks the checkpoint holds.
+    for (auto [clock, interval] :
+         {std::pair{&st_.eval, x.eval.interval}, std::pair{&st_.log, x.log.interval},
+          std::pair{&st_.checkpoint, x.checkpoint.interval}}) {
+      clock->next = interval;
+      clock->advance(interval, st_.env_steps);
+    }
+    // An open row's scalars the fork's algorithm no longer logs would not fit its columns.
+    const std::vector<std::string> names = algorithm_->metric_names();
+    for (auto it = st_.open_row.algo.begin(); it != st_.open_row.algo.end();)
+      it = std::find(names.begin(), names.end(), it->first) == names.end()
+               ? st_.open_row.algo.erase(it)
+               : std::next(it);
+    saved_at_ = -1;  // the loaded state is saved here first
+  }
   if (options_.resume) {
     auto checkpoints = list_checkpoints(checkpoint_dir_);
     // Stopped before its first checkpoint (or its env failed at the handshake): the run
@@ -88,15 +110,7 @@ Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions option
     started_over_ = checkpoints.empty();
     if (!started_over_) {
       resumed_from_ = checkpoints.back().path;
-      const std::string mine =
-          rank == 0 ? resumed_from_ : checkpoint_shard_path(resumed_from_, rank);
-      st_ = load_checkpoint(mine, x.config, *algorithm_);
-      if (st_.world_size != world)
-        throw CheckpointError(fmt::format(
-            "checkpoint \"{}\" was written by a run on {} rank(s); resume it on as many "
-            "(utopia resume {} --nproc {}), not on {}.",
-            resumed_from_, st_.world_size, run_dir_, st_.world_size, world));
-      runner_->vector_env().set_episode_counters(st_.episode_counters);
+      load_state(resumed_from_, x.config, rank, world);
       saved_at_ = st_.env_steps;
       // The next checkpoint by this config's interval (a resume may change it; with the
       // interval unchanged this is the step the checkpoint holds).
@@ -108,6 +122,20 @@ Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions option
   }
   st_.world_size = world;
   open_outputs();
+}
+
+void Trainer::load_state(const std::string& checkpoint, const json& config, int rank, int world) {
+  const std::string mine = rank == 0 ? checkpoint : checkpoint_shard_path(checkpoint, rank);
+  st_ = load_checkpoint(mine, config, *algorithm_);
+  if (st_.world_size != world)
+    throw CheckpointError(fmt::format(
+        "checkpoint \"{}\" was written by a run on {} rank(s); {}, not on {}.", checkpoint,
+        st_.world_size,
+        options_.fork ? std::string("a fork runs on as many")
+                      : fmt::format("resume it on as many (utopia resume {} --nproc {})", run_dir_,
+                                    st_.world_size),
+        world));
+  runner_->vector_env().set_episode_counters(st_.episode_counters);
 }
 
 bool Trainer::leader() const { return !group_ || group_->rank() == 0; }
@@ -160,7 +188,7 @@ void Trainer::open_outputs() {
   if (leader())
     metrics_ = std::make_unique<MetricsWriter>(
         run_dir_, metric_columns(algorithm_->metric_names(), spec_.reports_win),
-        options_.resume && !started_over_ ? st_.metrics_rows : 0);
+        (options_.resume && !started_over_) || options_.fork ? st_.metrics_rows : 0);
   ProgressOptions progress_options;
   progress_options.label = x.name;
   progress_options.total_steps = x.train.env_steps;
@@ -334,6 +362,9 @@ TrainResult Trainer::run() {
     note(fmt::format("{} has no checkpoint yet: starting it from the beginning", run_dir_));
   else if (options_.resume)
     note(fmt::format("resuming {} at {} env steps from {}", x_.name, st_.env_steps, resumed_from_));
+  else if (options_.fork)
+    note(fmt::format("forking {} at {} env steps from {} (budget {} env steps) in {}", x_.name,
+                     st_.env_steps, resumed_from_, x_.train.env_steps, run_dir_));
   else
     note(fmt::format("starting {} ({} on {}, seed {}, {} envs, budget {} env steps) in {}", x_.name,
                      x_.algo_name, x_.env_name, x_.train.seed, x_.train.num_envs,
@@ -368,6 +399,7 @@ TrainResult Trainer::run() {
 
 TrainResult Trainer::run_loop() {
   bool stopped = false;
+  if (options_.fork) save();  // the loaded state as this run's first checkpoint
   const auto batch_done = [&] {
     after_batch(budget_spent());
     progress_->update(st_.env_steps, st_.episodes, sps_here(),

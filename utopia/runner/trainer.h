@@ -32,8 +32,20 @@ namespace utopia::runner {
 class EpisodeRunner;
 class Evaluator;
 
+// Where a fork (`utopia fork`) starts: another run's checkpoint, and the config that run
+// was trained with (the checkpoint is checked against it, not against the fork's).
+struct ForkSource {
+  std::string checkpoint;
+  nlohmann::json config;
+};
+
 struct TrainerOptions {
   bool resume = false;  // continue from the latest checkpoint in the run directory
+  // Start from another run's checkpoint instead of from scratch (not with resume). The run
+  // directory holds that run's metrics files, cut here to the checkpoint's rows; the first
+  // thing the run does is save the loaded state as its own checkpoint, under its config, so
+  // `utopia resume` continues it like any run.
+  std::optional<ForkSource> fork;
   bool quiet = false;   // no progress line and no log echo on stderr
   // Resume with changed budgets: config.json is rewritten with the experiment's config
   // once its checkpoint has loaded (a refused resume changes nothing on disk).
@@ -68,6 +80,9 @@ class Trainer {
 
  private:
   void open_outputs();  // metrics, progress line, log, evaluator
+  // st_, the algorithm and the envs' episode counters from `checkpoint` (this rank's shard),
+  // checked against `config`, the one that wrote it.
+  void load_state(const std::string& checkpoint, const nlohmann::json& config, int rank, int world);
   TrainResult run_loop();
   void collect_and_train();
   // algorithm_->train() at the current clocks, its updates into the open row.

@@ -1,0 +1,72 @@
+#include "utopia/runner/fork.h"
+
+#include <filesystem>
+
+#include <fmt/format.h>
+#include <fmt/ranges.h>
+#include <torch/torch.h>
+
+#include "utopia/core/errors.h"
+#include "utopia/core/experiment_file.h"
+#include "utopia/core/rng.h"
+#include "utopia/runner/checkpoint.h"
+#include "utopia/runner/load_run.h"
+#include "utopia/runner/run_dir.h"
+
+namespace utopia::runner {
+
+namespace fs = std::filesystem;
+
+const std::vector<std::string>& fork_fixed_keys() {
+  static const std::vector<std::string> keys = {"env", "train.seed", "train.num_envs"};
+  return keys;
+}
+
+namespace {
+
+bool is_fixed(const std::string& key) {
+  for (const std::string& fixed : fork_fixed_keys())
+    if (key == fixed || key.rfind(fixed + ".", 0) == 0) return true;
+  return false;
+}
+
+}  // namespace
+
+PreparedFork prepare_fork(const ForkRequest& request) {
+  const Experiment source = experiment_of_run(request.source_run);
+  nlohmann::json config = source.config;
+  for (const std::string& assignment : request.overrides) {
+    const std::string key = assignment.substr(0, assignment.find('='));
+    if (is_fixed(key))
+      throw UserError(fmt::format(
+          "--set {}: a fork continues the source run's episodes, whose seeds {} fix; start a "
+          "new run (utopia run) to change them.",
+          assignment, fmt::join(fork_fixed_keys(), ", ")));
+    apply_override(config, assignment);
+  }
+  PreparedFork fork;
+  fork.experiment = parse_experiment(config, source.name);
+  fork.source = {resolve_checkpoint(request.source_run, request.checkpoint), source.config};
+  {
+    // Built as the trainer builds it, so a checkpoint that does not fit fails here,
+    // before the run directory exists (the trainer loads it again).
+    const Experiment& x = fork.experiment;
+    torch::set_num_threads(x.train.threads);
+    auto algorithm =
+        x.make_algorithm(x.make_env()->spec(), derive_seed(x.train.seed, stream_id("algorithm")));
+    load_algorithm(fork.source.checkpoint, fork.source.config, *algorithm);
+  }
+  fork.run_dir = make_run_dir(fork.experiment.name, fork.experiment.train.seed, request.out);
+  for (const char* file : {"metrics.jsonl", "metrics.csv"}) {
+    const fs::path from = fs::path(request.source_run) / file;
+    if (fs::exists(from))
+      fs::copy_file(from, fs::path(fork.run_dir) / file, fs::copy_options::overwrite_existing);
+  }
+  write_json_file((fs::path(fork.run_dir) / "fork.json").string(),
+                  {{"source_run", fs::absolute(request.source_run).lexically_normal().string()},
+                   {"checkpoint", fs::absolute(fork.source.checkpoint).lexically_normal().string()},
+                   {"overrides", request.overrides}});
+  return fork;
+}
+
+}  // namespace utopia::runner
