@@ -35,6 +35,20 @@ runner::TrainResult train_fork(const runner::ForkRequest& request, int64_t stop_
   return runner::train(fork.experiment, fork.run_dir, options);
 }
 
+// QMIX on mmdp for 1600 env steps, a checkpoint every 400 (all kept).
+runner::Experiment small_qmix_with_checkpoints() {
+  auto config = test::small_qmix_config(1600, 1);
+  config["checkpoint"] = {{"interval", 400}, {"keep", 10}};
+  return runner::parse_experiment(config, "fork");
+}
+
+// A run of `x` to its budget in a fresh directory `name`.
+std::string trained(const runner::Experiment& x, const std::string& name) {
+  const std::string dir = test::fresh_dir(name);
+  REQUIRE(runner::train(x, dir, quiet()).finished);
+  return dir;
+}
+
 // The checkpoint of `run_dir` closest to the middle of its run.
 CheckpointEntry middle_checkpoint(const std::string& run_dir) {
   auto all = list_checkpoints((fs::path(run_dir) / "checkpoints").string());
@@ -59,11 +73,8 @@ float largest_change(const std::vector<float>& a, const std::vector<float>& b) {
 
 TEST_CASE("a fork without changes continues as its source did, and resumes exactly",
           "[runner][fork]") {
-  auto config = test::small_qmix_config(1600, 1);
-  config["checkpoint"] = {{"interval", 400}, {"keep", 10}};
-  const auto x = runner::parse_experiment(config, "fork");
-  const std::string source = test::fresh_dir("fork_source");
-  REQUIRE(runner::train(x, source, quiet()).finished);
+  const auto x = small_qmix_with_checkpoints();
+  const std::string source = trained(x, "fork_source");
   const CheckpointEntry middle = middle_checkpoint(source);
   REQUIRE(middle.env_steps > 0);
   REQUIRE(middle.env_steps < 1600);
@@ -95,11 +106,8 @@ TEST_CASE("a fork without changes continues as its source did, and resumes exact
 
 TEST_CASE("a fork's changes take effect from its checkpoint on, the optimizer's rate too",
           "[runner][fork]") {
-  auto config = test::small_qmix_config(1600, 1);
-  config["checkpoint"] = {{"interval", 400}, {"keep", 10}};
-  const auto x = runner::parse_experiment(config, "fork");
-  const std::string source = test::fresh_dir("fork_changes_source");
-  REQUIRE(runner::train(x, source, quiet()).finished);
+  const auto x = small_qmix_with_checkpoints();
+  const std::string source = trained(x, "fork_changes_source");
   const CheckpointEntry middle = middle_checkpoint(source);
   const std::vector<float> at_fork = checkpoint_parameters(x, middle.path);
 
@@ -143,8 +151,7 @@ TEST_CASE("a fork's changes take effect from its checkpoint on, the optimizer's 
 TEST_CASE("a fork that cannot continue is refused before it writes anything", "[runner][fork]") {
   auto config = test::small_qmix_config(400, 1);
   const auto x = runner::parse_experiment(config, "fork");
-  const std::string source = test::fresh_dir("fork_refused_source");
-  REQUIRE(runner::train(x, source, quiet()).finished);
+  const std::string source = trained(x, "fork_refused_source");
   const std::string out = (fs::path(test::fresh_dir("fork_refused")) / "fork").string();
   const auto refused = [&](std::vector<std::string> overrides, std::string checkpoint) {
     runner::ForkRequest request;
@@ -196,8 +203,7 @@ TEST_CASE("a model-based fork without changes continues as its source did", "[ru
                       {"lr_decay_env_steps", 350}}}};
   config["checkpoint"] = {{"interval", 100}, {"keep", 10}};
   const auto x = runner::parse_experiment(config, "fork_model_based");
-  const std::string source = test::fresh_dir("fork_model_based_source");
-  REQUIRE(runner::train(x, source, quiet()).finished);
+  const std::string source = trained(x, "fork_model_based_source");
   runner::ForkRequest request;
   request.source_run = source;
   request.checkpoint = middle_checkpoint(source).path;
