@@ -63,6 +63,9 @@ void read_module(torch::serialize::InputArchive& archive, const std::string& key
   archive.read(key, nested);
   module.load(nested);
   const auto loaded = shapes();
+  if (loaded.size() != built.size())
+    throw std::runtime_error(fmt::format("{} has {} tensors in the checkpoint, {} here", key,
+                                         loaded.size(), built.size()));
   for (size_t i = 0; i < built.size(); ++i)
     if (loaded[i] != built[i])
       throw std::runtime_error(fmt::format("{}.{} has shape [{}] in the checkpoint, [{}] here", key,

@@ -86,8 +86,15 @@ Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions option
   if (options_.resume && options_.fork)
     throw std::logic_error("TrainerOptions: resume and fork are exclusive");
   if (options_.fork) {
+    if (group_) throw std::logic_error("TrainerOptions: a fork runs in one process");
     resumed_from_ = options_.fork->checkpoint;
-    load_state(resumed_from_, options_.fork->config, rank, world);
+    st_ = load_checkpoint(resumed_from_, options_.fork->config, *algorithm_);
+    if (st_.world_size != 1)
+      throw CheckpointError(fmt::format(
+          "checkpoint \"{}\" was written by a run on {} ranks: a fork runs in one process, "
+          "from a one-process run's checkpoint.",
+          resumed_from_, st_.world_size));
+    runner_->vector_env().set_episode_counters(st_.episode_counters);
     // The fork's own intervals: with them unchanged, these are the clocks the checkpoint holds.
     for (auto [clock, interval] :
          {std::pair{&st_.eval, x.eval.interval}, std::pair{&st_.log, x.log.interval},
@@ -110,7 +117,15 @@ Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions option
     started_over_ = checkpoints.empty();
     if (!started_over_) {
       resumed_from_ = checkpoints.back().path;
-      load_state(resumed_from_, x.config, rank, world);
+      const std::string mine =
+          rank == 0 ? resumed_from_ : checkpoint_shard_path(resumed_from_, rank);
+      st_ = load_checkpoint(mine, x.config, *algorithm_);
+      if (st_.world_size != world)
+        throw CheckpointError(fmt::format(
+            "checkpoint \"{}\" was written by a run on {} rank(s); resume it on as many "
+            "(utopia resume {} --nproc {}), not on {}.",
+            resumed_from_, st_.world_size, run_dir_, st_.world_size, world));
+      runner_->vector_env().set_episode_counters(st_.episode_counters);
       saved_at_ = st_.env_steps;
       // The next checkpoint by this config's interval (a resume may change it; with the
       // interval unchanged this is the step the checkpoint holds).
@@ -122,20 +137,6 @@ Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions option
   }
   st_.world_size = world;
   open_outputs();
-}
-
-void Trainer::load_state(const std::string& checkpoint, const json& config, int rank, int world) {
-  const std::string mine = rank == 0 ? checkpoint : checkpoint_shard_path(checkpoint, rank);
-  st_ = load_checkpoint(mine, config, *algorithm_);
-  if (st_.world_size != world)
-    throw CheckpointError(fmt::format(
-        "checkpoint \"{}\" was written by a run on {} rank(s); {}, not on {}.", checkpoint,
-        st_.world_size,
-        options_.fork ? std::string("a fork runs on as many")
-                      : fmt::format("resume it on as many (utopia resume {} --nproc {})", run_dir_,
-                                    st_.world_size),
-        world));
-  runner_->vector_env().set_episode_counters(st_.episode_counters);
 }
 
 bool Trainer::leader() const { return !group_ || group_->rank() == 0; }

@@ -80,9 +80,6 @@ class Trainer {
 
  private:
   void open_outputs();  // metrics, progress line, log, evaluator
-  // st_, the algorithm and the envs' episode counters from `checkpoint` (this rank's shard),
-  // checked against `config`, the one that wrote it.
-  void load_state(const std::string& checkpoint, const nlohmann::json& config, int rank, int world);
   TrainResult run_loop();
   void collect_and_train();
   // algorithm_->train() at the current clocks, its updates into the open row.
