@@ -200,15 +200,39 @@ TEST_CASE("a model-based fork without changes continues as its source did", "[ru
                       {"hidden", 16},
                       {"real_episodes", 3},
                       {"lr_schedule", "linear"},
-                      {"lr_decay_env_steps", 350}}}};
-  config["checkpoint"] = {{"interval", 100}, {"keep", 10}};
+                      {"lr_decay_env_steps", 350},
+                      {"entropy_schedule", "linear"},
+                      {"entropy_final", 0.001},
+                      {"entropy_decay_env_steps", 400}}}};
+  // Checkpoints between log rows (every 100), so the fork's open row holds updates.
+  config["checkpoint"] = {{"interval", 130}, {"keep", 10}};
   const auto x = runner::parse_experiment(config, "fork_model_based");
   const std::string source = trained(x, "fork_model_based_source");
+  const CheckpointEntry middle = middle_checkpoint(source);
+  REQUIRE(middle.env_steps % 100 != 0);
   runner::ForkRequest request;
   request.source_run = source;
-  request.checkpoint = middle_checkpoint(source).path;
+  request.checkpoint = middle.path;
   request.out = test::fresh_dir("fork_model_based");
   REQUIRE(train_fork(request).finished);
   REQUIRE(test::same_rows(test::timeless_rows(source), test::timeless_rows(*request.out)));
   REQUIRE(test::final_parameters(x, *request.out) == test::final_parameters(x, source));
+
+  // A constant entropy coefficient logs no losses/entropy_coef: the open row's sums of it
+  // are dropped, and no row after the checkpoint has the column, where every row of the
+  // source has a value.
+  request.overrides = {"algo.behaviour.entropy_schedule=\"constant\""};
+  request.out = test::fresh_dir("fork_model_based_constant");
+  REQUIRE(train_fork(request).finished);
+  const auto source_rows = test::timeless_rows(source);
+  const auto constant_rows = test::timeless_rows(*request.out);
+  REQUIRE(constant_rows.size() == source_rows.size());
+  int after = 0;
+  for (size_t i = 0; i < source_rows.size(); ++i) {
+    if (source_rows[i].at("env_steps") <= middle.env_steps) continue;
+    ++after;
+    REQUIRE_FALSE(std::isnan(source_rows[i].at("losses/entropy_coef")));
+    REQUIRE(constant_rows[i].count("losses/entropy_coef") == 0);
+  }
+  REQUIRE(after >= 2);
 }

@@ -4,11 +4,9 @@
 
 #include <fmt/format.h>
 #include <fmt/ranges.h>
-#include <torch/torch.h>
 
 #include "utopia/core/errors.h"
 #include "utopia/core/experiment_file.h"
-#include "utopia/core/rng.h"
 #include "utopia/runner/checkpoint.h"
 #include "utopia/runner/load_run.h"
 #include "utopia/runner/run_dir.h"
@@ -48,12 +46,11 @@ PreparedFork prepare_fork(const ForkRequest& request) {
   fork.experiment = parse_experiment(config, source.name);
   fork.source = {resolve_checkpoint(request.source_run, request.checkpoint), source.config};
   {
-    // Built as the trainer builds it, so a checkpoint that does not fit fails here,
-    // before the run directory exists (the trainer loads it again).
+    // A checkpoint that does not fit the fork's networks fails here, before the run
+    // directory exists (the trainer loads it again). The seed is immaterial: every
+    // parameter is overwritten.
     const Experiment& x = fork.experiment;
-    torch::set_num_threads(x.train.threads);
-    auto algorithm =
-        x.make_algorithm(x.make_env()->spec(), derive_seed(x.train.seed, stream_id("algorithm")));
+    auto algorithm = x.make_algorithm(x.make_env()->spec(), 0);
     load_algorithm(fork.source.checkpoint, fork.source.config, *algorithm);
   }
   fork.run_dir = make_run_dir(fork.experiment.name, fork.experiment.train.seed, request.out);

@@ -108,7 +108,6 @@ Trainer::Trainer(const Experiment& x, std::string run_dir, TrainerOptions option
       it = std::find(names.begin(), names.end(), it->first) == names.end()
                ? st_.open_row.algo.erase(it)
                : std::next(it);
-    saved_at_ = -1;  // the loaded state is saved here first
   }
   if (options_.resume) {
     auto checkpoints = list_checkpoints(checkpoint_dir_);
