@@ -112,8 +112,25 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
   // Predictors: accuracy on the full observations.
   if ((in.predictor_keep.defined() || in.split_keep.defined()) && !held_out)
     throw std::invalid_argument("GuidanceModel: random contexts need the held-out split test");
-  const auto rv_obs = in.predictor_keep.defined() ? in.obs * in.predictor_keep : in.obs;
-  auto t_full = transition(in.obs, in.joint_action);
+  if (options_.predictor_drop == PredictorDrop::split && !held_out)
+    throw std::invalid_argument("GuidanceModel: the split's drops need the held-out split test");
+  auto w = agent_weights().unsqueeze(0);  // [1, N, O, 3]
+  auto keep_without_y = w.select(3, 0) + w.select(3, 2);
+  auto keep_without_z = w.select(3, 0) + w.select(3, 1);
+  auto t_obs = in.obs;
+  auto rv_obs = in.predictor_keep.defined() ? in.obs * in.predictor_keep : in.obs;
+  if (options_.predictor_drop == PredictorDrop::split) {
+    if (!in.predictor_noise.defined())
+      throw std::invalid_argument("GuidanceModel: the split's drops need batch.predictor_noise");
+    if (in.predictor_keep.defined())
+      throw std::invalid_argument(
+          "GuidanceModel: the split's drops and random contexts exclude "
+          "each other");
+    const auto noise = in.predictor_noise;
+    t_obs = in.obs * noise.select(3, 0).lt(keep_without_y.detach()).to(in.obs.scalar_type());
+    rv_obs = in.obs * noise.select(3, 1).lt(keep_without_z.detach()).to(in.obs.scalar_type());
+  }
+  auto t_full = transition(t_obs, in.joint_action);
   auto r_full = reward(rv_obs, in.joint_action);
   auto v_full = value(rv_obs);
   auto t_loss = masked_mean((t_full - in.next_obs).pow(2).sum({1, 2}), predictor_rows);
@@ -126,9 +143,6 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
   const auto t_target = held_out ? in.next_obs : t_full.detach();
   const auto r_target = held_out ? in.reward : r_full.detach();
   const auto v_target = held_out ? in.value_target : v_full.detach();
-  auto w = agent_weights().unsqueeze(0);  // [1, N, O, 3]
-  auto keep_without_y = w.select(3, 0) + w.select(3, 2);
-  auto keep_without_z = w.select(3, 0) + w.select(3, 1);
   if (options_.split_drop == SplitDrop::sample) {
     if (!in.split_noise.defined())
       throw std::invalid_argument("GuidanceModel: sampled drops need batch.split_noise");

@@ -47,6 +47,18 @@ enum class SplitDrop {
   sample,
 };
 
+// What the predictors T, R and V train on.
+enum class PredictorDrop {
+  none,  // the full observations (the design's)
+  // The split's own drops, sampled hard: T on observations with each feature kept with
+  // probability w_x + w_z (as the y test keeps it), R and V with w_x + w_y (the z test's),
+  // one draw per row and feature for all agents, the weights held fixed. A predictor
+  // trained only on whole observations reads a distractor it has fitted even where it
+  // carries nothing, so dropping it costs the test something; trained on the drops, it
+  // learns to do without what it can, and the test prices only what it cannot.
+  split,
+};
+
 struct GuidanceModelOptions {
   int64_t n_agents = 0;
   int64_t obs_dim = 0;
@@ -59,6 +71,7 @@ struct GuidanceModelOptions {
   SplitTest split_test = SplitTest::divergence;
   SplitDrop split_drop = SplitDrop::scale;
   double gate_temperature = 0.5;  // SplitDrop::sample
+  PredictorDrop predictor_drop = PredictorDrop::none;
   // Per feature, the split decision it shares (0..ties-1, every index used): one logit
   // triple per tie, so features that describe one entity go to x, y or z together. Empty:
   // every feature decides alone (the design's).
@@ -85,6 +98,9 @@ struct GuidanceBatch {
   // [B, N or 1, O, 2] uniform draws in (0, 1) for the y and z tests' gates
   // (SplitDrop::sample); with 1, every agent's feature f shares its row's draw.
   torch::Tensor split_noise;
+  // [B, 1, O, 2] uniform draws in (0, 1) for the predictors' drops (PredictorDrop::split):
+  // T's, then R's and V's.
+  torch::Tensor predictor_noise;
 };
 
 // The predictors' mean squared errors against the real targets (T's summed over the

@@ -165,8 +165,9 @@ TEST_CASE("guided sampling pulls a noise feature to its mean and keeps a task fe
 namespace {
 // A guidance model of 2 agents, 3 features and 2 actions (weights from seed 5), and a
 // batch of 6 random rows (seed 6): 5 real, 2 of them held out.
-modules::GuidanceModel small_guidance_model(modules::SplitTest test,
-                                            modules::SplitDrop drop = modules::SplitDrop::scale) {
+modules::GuidanceModel small_guidance_model(
+    modules::SplitTest test, modules::SplitDrop drop = modules::SplitDrop::scale,
+    modules::PredictorDrop predictor_drop = modules::PredictorDrop::none) {
   torch::manual_seed(5);
   modules::GuidanceModelOptions o;
   o.n_agents = 2;
@@ -175,6 +176,7 @@ modules::GuidanceModel small_guidance_model(modules::SplitTest test,
   o.hidden = 8;
   o.split_test = test;
   o.split_drop = drop;
+  o.predictor_drop = predictor_drop;
   return modules::GuidanceModel(o);
 }
 
@@ -389,6 +391,61 @@ TEST_CASE("random contexts: R and V see the kept features, T the whole observati
   REQUIRE_NOTHROW(runner::parse_experiment(config("held_out"), "x"));
   REQUIRE_THROWS_WITH(runner::parse_experiment(config("divergence"), "x"),
                       Catch::Contains("algo.guidance.context_dropout: needs guidance.split_test"));
+}
+
+TEST_CASE("the split's drops for the predictors: T, R and V train on what the tests keep",
+          "[modules][guidance]") {
+  auto plain = small_guidance_model(modules::SplitTest::held_out);  // the same weights
+  auto dropped = small_guidance_model(modules::SplitTest::held_out, modules::SplitDrop::scale,
+                                      modules::PredictorDrop::split);
+  modules::GuidanceBatch b = small_guidance_batch();
+  torch::Tensor w_x, w_y, w_z;
+  {
+    torch::NoGradGuard no_grad;
+    const auto logits = torch::randn({1, 3, 3});
+    plain->split_parameters()[0].copy_(logits);
+    dropped->split_parameters()[0].copy_(logits);
+    const auto w = plain->agent_weights();  // [N, O, 3]
+    w_x = w.select(2, 0), w_y = w.select(2, 1), w_z = w.select(2, 2);
+  }
+  // One draw per row and feature for both agents; T keeps a feature where its draw is
+  // below w_x + w_z, R and V where theirs is below w_x + w_y.
+  b.predictor_noise = torch::rand({6, 1, 3, 2});
+  const auto keep_t = b.predictor_noise.select(3, 0).lt(w_x + w_z).to(torch::kFloat32);
+  const auto keep_rv = b.predictor_noise.select(3, 1).lt(w_x + w_y).to(torch::kFloat32);
+  REQUIRE(keep_t.min().item<float>() == 0);  // the draws drop something in both
+  REQUIRE(keep_rv.min().item<float>() == 0);
+  modules::GuidanceBatch t_batch = b, rv_batch = b;
+  t_batch.obs = b.obs * keep_t;
+  rv_batch.obs = b.obs * keep_rv;
+  const auto l = dropped->losses(b);
+  CHECK(l.transition == plain->losses(t_batch).transition);
+  CHECK(l.reward == plain->losses(rv_batch).reward);
+  CHECK(l.value == plain->losses(rv_batch).value);
+  CHECK(l.reward != plain->losses(b).reward);
+  // The split's tests are untouched, and the predictors' loss does not train the split.
+  CHECK(l.split.item<double>() == plain->losses(b).split.item<double>());
+  l.predictors.backward();
+  const auto split_grad = dropped->split_parameters()[0].grad();
+  CHECK((!split_grad.defined() || split_grad.abs().sum().item<double>() == 0));
+
+  b.predictor_noise = torch::Tensor();
+  REQUIRE_THROWS_WITH(dropped->losses(b), Catch::Contains("need batch.predictor_noise"));
+  auto config = [](const char* split_test, double context_dropout) {
+    return nlohmann::json{{"env", {{"name", "mmdp"}}},
+                          {"algo",
+                           {{"name", "utopia"},
+                            {"guidance",
+                             {{"split_test", split_test},
+                              {"predictor_drop", "split"},
+                              {"context_dropout", context_dropout}}}}}};
+  };
+  REQUIRE(runner::parse_experiment(config("held_out", 0), "x")
+              .config["algo"]["guidance"]["predictor_drop"] == "split");
+  REQUIRE_THROWS_WITH(runner::parse_experiment(config("divergence", 0), "x"),
+                      Catch::Contains("algo.guidance.predictor_drop: needs guidance.split_test"));
+  REQUIRE_THROWS_WITH(runner::parse_experiment(config("held_out", 0.25), "x"),
+                      Catch::Contains("algo.guidance.predictor_drop: cannot be combined"));
 }
 
 TEST_CASE("a tied split: one decision per entity, its gradient the sum of its features'",

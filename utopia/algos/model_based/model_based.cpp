@@ -348,6 +348,10 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
     const int64_t rows = g.obs.size(0), features = g.obs.size(2);
     g.split_noise = update_noise(picked.layout).rand({rows, 1, features, 2});
   }
+  if (options_.guidance.predictor_drop == modules::PredictorDrop::split) {
+    // Shared by all agents, as the split's tests drop a feature (above).
+    g.predictor_noise = update_noise(picked.layout).rand({g.obs.size(0), 1, g.obs.size(2), 2});
+  }
   return g;
 }
 

@@ -97,6 +97,19 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
     throw ConfigError(g.key_path("context_dropout") +
                       ": needs guidance.split_test \"held_out\" (the random contexts are "
                       "tested against the real rewards and returns)");
+  o.guidance.predictor_drop = g.enum_choice(
+      "predictor_drop", o.guidance.predictor_drop,
+      {{"none", modules::PredictorDrop::none}, {"split", modules::PredictorDrop::split}});
+  if (o.guidance.predictor_drop != modules::PredictorDrop::none) {
+    if (o.guidance.split_test != modules::SplitTest::held_out)
+      throw ConfigError(g.key_path("predictor_drop") +
+                        ": needs guidance.split_test \"held_out\" (the predictors no longer "
+                        "give the full-observation outputs the divergence test compares with)");
+    if (o.guidance.context_dropout > 0)
+      throw ConfigError(g.key_path("predictor_drop") +
+                        ": cannot be combined with guidance.context_dropout (both choose what "
+                        "the predictors train on)");
+  }
 
   auto w = c.section("world_model");
   auto& m = o.world_model;

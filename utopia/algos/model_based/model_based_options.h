@@ -117,6 +117,9 @@ struct GuidanceConfig {
   // whole with them as probabilities (modules::SplitDrop).
   modules::SplitDrop split_drop = modules::SplitDrop::scale;
   double gate_temperature = 0.5;  // the sampled drops' relaxed Bernoulli
+  // With held_out: the predictors train on the full observations (the design's) or on
+  // the split's own drops, sampled (modules::PredictorDrop).
+  modules::PredictorDrop predictor_drop = modules::PredictorDrop::none;
 };
 
 struct WorldModelConfig {
