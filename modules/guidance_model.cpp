@@ -127,8 +127,10 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
           "GuidanceModel: the split's drops and random contexts exclude "
           "each other");
     const auto noise = in.predictor_noise;
-    t_obs = in.obs * noise.select(3, 0).lt(keep_without_y.detach()).to(in.obs.scalar_type());
-    rv_obs = in.obs * noise.select(3, 1).lt(keep_without_z.detach()).to(in.obs.scalar_type());
+    const double most = 1 - options_.drop_floor;
+    t_obs = in.obs * noise.select(3, 0).lt(most * keep_without_y.detach()).to(in.obs.scalar_type());
+    rv_obs =
+        in.obs * noise.select(3, 1).lt(most * keep_without_z.detach()).to(in.obs.scalar_type());
   }
   auto t_full = transition(t_obs, in.joint_action);
   auto r_full = reward(rv_obs, in.joint_action);
@@ -152,8 +154,9 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
       const auto q = p.clamp(1e-6, 1 - 1e-6), v = u.clamp(1e-6, 1 - 1e-6);
       return torch::sigmoid((torch::log(q / (1 - q)) + torch::log(v / (1 - v))) / t);
     };
-    keep_without_y = gate(keep_without_y, in.split_noise.select(3, 0));
-    keep_without_z = gate(keep_without_z, in.split_noise.select(3, 1));
+    const double most = 1 - options_.drop_floor;
+    keep_without_y = gate(most * keep_without_y, in.split_noise.select(3, 0));
+    keep_without_z = gate(most * keep_without_z, in.split_noise.select(3, 1));
   }
   auto y_term = masked_mean(
       (transition(keep_without_y * in.obs, in.joint_action) - t_target).pow(2).sum({1, 2}),

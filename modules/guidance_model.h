@@ -72,6 +72,11 @@ struct GuidanceModelOptions {
   SplitDrop split_drop = SplitDrop::scale;
   double gate_temperature = 0.5;  // SplitDrop::sample
   PredictorDrop predictor_drop = PredictorDrop::none;
+  // The sampled drops (SplitDrop::sample, PredictorDrop::split) keep a feature with
+  // probability (1 - drop_floor) times its weight: each is dropped at least this often, so
+  // a feature at w near 1 is still tested (its gate's gradient does not vanish) and the
+  // predictors still learn to do without it.
+  double drop_floor = 0.0;
   // Per feature, the split decision it shares (0..ties-1, every index used): one logit
   // triple per tie, so features that describe one entity go to x, y or z together. Empty:
   // every feature decides alone (the design's).

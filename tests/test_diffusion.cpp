@@ -167,7 +167,7 @@ namespace {
 // batch of 6 random rows (seed 6): 5 real, 2 of them held out.
 modules::GuidanceModel small_guidance_model(
     modules::SplitTest test, modules::SplitDrop drop = modules::SplitDrop::scale,
-    modules::PredictorDrop predictor_drop = modules::PredictorDrop::none) {
+    modules::PredictorDrop predictor_drop = modules::PredictorDrop::none, double drop_floor = 0) {
   torch::manual_seed(5);
   modules::GuidanceModelOptions o;
   o.n_agents = 2;
@@ -177,6 +177,7 @@ modules::GuidanceModel small_guidance_model(
   o.split_test = test;
   o.split_drop = drop;
   o.predictor_drop = predictor_drop;
+  o.drop_floor = drop_floor;
   return modules::GuidanceModel(o);
 }
 
@@ -331,6 +332,20 @@ TEST_CASE("sampled drops: the split's tests see each feature through a concrete 
   const double one_draw = model->losses(b).split.item<double>();
   b.split_noise = shared.expand({6, 2, 3, 2}).contiguous();
   CHECK(model->losses(b).split.item<double>() == one_draw);
+  // A drop floor f keeps a feature with probability (1 - f) times its weight.
+  auto floored = small_guidance_model(modules::SplitTest::held_out, modules::SplitDrop::sample,
+                                      modules::PredictorDrop::none, 0.25);
+  {
+    torch::NoGradGuard no_grad;
+    floored->split_parameters()[0].copy_(model->split_parameters()[0]);
+  }
+  b.split_noise = shared;
+  const auto y_floored = model->errors_with(b, gate(0.75 * (w_x + w_z), shared.select(3, 0)));
+  const auto z_floored = model->errors_with(b, gate(0.75 * (w_x + w_y), shared.select(3, 1)));
+  CHECK(floored->losses(b).split.item<double>() ==
+        Approx(y_floored.transition + z_floored.reward + z_floored.value +
+               beta * w_x.sum().item<double>())
+            .epsilon(1e-5));
   // The gate carries the split's gradient.
   model->split_parameters()[0].mutable_grad() = torch::Tensor();
   l.split.backward();
@@ -429,6 +444,20 @@ TEST_CASE("the split's drops for the predictors: T, R and V train on what the te
   const auto split_grad = dropped->split_parameters()[0].grad();
   CHECK((!split_grad.defined() || split_grad.abs().sum().item<double>() == 0));
 
+  // A drop floor f: T keeps a feature below (1 - f)(w_x + w_z), R and V below (1 - f)(w_x + w_y).
+  auto floored = small_guidance_model(modules::SplitTest::held_out, modules::SplitDrop::scale,
+                                      modules::PredictorDrop::split, 0.5);
+  {
+    torch::NoGradGuard no_grad;
+    floored->split_parameters()[0].copy_(plain->split_parameters()[0]);
+  }
+  t_batch.obs = b.obs * b.predictor_noise.select(3, 0).lt(0.5 * (w_x + w_z)).to(torch::kFloat32);
+  rv_batch.obs = b.obs * b.predictor_noise.select(3, 1).lt(0.5 * (w_x + w_y)).to(torch::kFloat32);
+  const auto f = floored->losses(b);
+  CHECK(f.transition == plain->losses(t_batch).transition);
+  CHECK(f.reward == plain->losses(rv_batch).reward);
+  CHECK(f.value == plain->losses(rv_batch).value);
+
   b.predictor_noise = torch::Tensor();
   REQUIRE_THROWS_WITH(dropped->losses(b), Catch::Contains("need batch.predictor_noise"));
   auto config = [](const char* split_test, double context_dropout) {
@@ -446,6 +475,11 @@ TEST_CASE("the split's drops for the predictors: T, R and V train on what the te
                       Catch::Contains("algo.guidance.predictor_drop: needs guidance.split_test"));
   REQUIRE_THROWS_WITH(runner::parse_experiment(config("held_out", 0.25), "x"),
                       Catch::Contains("algo.guidance.predictor_drop: cannot be combined"));
+  const nlohmann::json floor_alone = {
+      {"env", {{"name", "mmdp"}}},
+      {"algo", {{"name", "utopia"}, {"guidance", {{"drop_floor", 0.1}}}}}};
+  REQUIRE_THROWS_WITH(runner::parse_experiment(floor_alone, "x"),
+                      Catch::Contains("algo.guidance.drop_floor: needs guidance.split_drop"));
 }
 
 TEST_CASE("a tied split: one decision per entity, its gradient the sum of its features'",

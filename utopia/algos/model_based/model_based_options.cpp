@@ -110,6 +110,12 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
                         ": cannot be combined with guidance.context_dropout (both choose what "
                         "the predictors train on)");
   }
+  o.guidance.drop_floor = g.real("drop_floor", o.guidance.drop_floor, 0.0, 0.9);
+  if (o.guidance.drop_floor > 0 && o.guidance.split_drop != modules::SplitDrop::sample &&
+      o.guidance.predictor_drop == modules::PredictorDrop::none)
+    throw ConfigError(g.key_path("drop_floor") +
+                      ": needs guidance.split_drop \"sample\" or guidance.predictor_drop "
+                      "\"split\" (it bounds sampled drops)");
 
   auto w = c.section("world_model");
   auto& m = o.world_model;

@@ -120,6 +120,7 @@ struct GuidanceConfig {
   // With held_out: the predictors train on the full observations (the design's) or on
   // the split's own drops, sampled (modules::PredictorDrop).
   modules::PredictorDrop predictor_drop = modules::PredictorDrop::none;
+  double drop_floor = 0.0;  // the sampled drops' least drop probability (modules::GuidanceModel)
 };
 
 struct WorldModelConfig {

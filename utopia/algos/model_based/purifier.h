@@ -46,8 +46,8 @@ TORCH_MODULE(ObsNormalizer);
 
 struct PurifierShape {
   int64_t n_agents = 0, obs_dim = 0, n_actions = 0;
-  int64_t global_context_dim = 0;   // the RSSM state h appended to the context (0: none)
-  std::vector<int64_t> agent_type;  // per agent (pooling of statistics and split weights)
+  int64_t global_context_dim = 0;       // the RSSM state h appended to the context (0: none)
+  std::vector<int64_t> agent_type;      // per agent (pooling of statistics and split weights)
   std::vector<int64_t> feature_entity;  // per feature (guidance.split_tying entity)
 };
 
