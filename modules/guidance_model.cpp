@@ -33,12 +33,10 @@ GuidanceModelImpl::GuidanceModelImpl(GuidanceModelOptions o) : options_(o) {
   logits.select(2, 0).fill_(o.initial_x_logit);
   split_logits_ = register_parameter("split_logits", logits);
   const int64_t n = o.n_agents, joint = o.n_agents * o.n_actions;
-  const int64_t last = o.last_action ? joint : 0;
-  transition_ = register_module(
-      "transition", Mlp(MlpOptions(o.obs_dim + joint + last + n, o.obs_dim).hidden(o.hidden)));
-  reward_ =
-      register_module("reward", Mlp(MlpOptions(n * o.obs_dim + joint + last, 1).hidden(o.hidden)));
-  value_ = register_module("value", Mlp(MlpOptions(n * o.obs_dim + last, 1).hidden(o.hidden)));
+  transition_ = register_module("transition",
+                                Mlp(MlpOptions(o.obs_dim + joint + n, o.obs_dim).hidden(o.hidden)));
+  reward_ = register_module("reward", Mlp(MlpOptions(n * o.obs_dim + joint, 1).hidden(o.hidden)));
+  value_ = register_module("value", Mlp(MlpOptions(n * o.obs_dim, 1).hidden(o.hidden)));
 }
 
 std::vector<torch::Tensor> GuidanceModelImpl::predictor_parameters() const {
@@ -60,32 +58,21 @@ torch::Tensor GuidanceModelImpl::noise_weight() const {
   return w.select(2, 1) + w.select(2, 2);
 }
 
-torch::Tensor GuidanceModelImpl::actions(const GuidanceBatch& in) const {
-  if (!options_.last_action) return in.joint_action;
-  return torch::cat({in.joint_action, last_actions(in)}, 1);
-}
-
-torch::Tensor GuidanceModelImpl::last_actions(const GuidanceBatch& in) const {
-  if (!in.prev_joint_action.defined())
-    throw std::invalid_argument("GuidanceModel: last_action needs batch.prev_joint_action");
-  return in.prev_joint_action;
-}
-
-torch::Tensor GuidanceModelImpl::transition(const torch::Tensor& obs, const GuidanceBatch& in) {
+torch::Tensor GuidanceModelImpl::transition(const torch::Tensor& obs,
+                                            const torch::Tensor& joint_action) {
   const int64_t b = obs.size(0), n = options_.n_agents;
   auto id = agent_id_one_hot({b}, n);
-  auto a = actions(in);
-  return transition_->forward(torch::cat({obs, a.unsqueeze(1).expand({b, n, a.size(1)}), id}, 2));
+  auto a = joint_action.unsqueeze(1).expand({b, n, joint_action.size(1)});
+  return transition_->forward(torch::cat({obs, a, id}, 2));
 }
 
-torch::Tensor GuidanceModelImpl::reward(const torch::Tensor& obs, const GuidanceBatch& in) {
-  return reward_->forward(torch::cat({obs.flatten(1), actions(in)}, 1)).squeeze(1);
+torch::Tensor GuidanceModelImpl::reward(const torch::Tensor& obs,
+                                        const torch::Tensor& joint_action) {
+  return reward_->forward(torch::cat({obs.flatten(1), joint_action}, 1)).squeeze(1);
 }
 
-torch::Tensor GuidanceModelImpl::value(const torch::Tensor& obs, const GuidanceBatch& in) {
-  auto x = obs.flatten(1);
-  if (options_.last_action) x = torch::cat({x, last_actions(in)}, 1);
-  return value_->forward(x).squeeze(1);
+torch::Tensor GuidanceModelImpl::value(const torch::Tensor& obs) {
+  return value_->forward(obs.flatten(1)).squeeze(1);
 }
 
 namespace {
@@ -108,9 +95,10 @@ PredictorErrors GuidanceModelImpl::errors_with(const GuidanceBatch& in, const to
   const auto obs = keep * in.obs;
   PredictorErrors out;
   out.transition =
-      masked_mean((transition(obs, in) - in.next_obs).pow(2).sum({1, 2}), rows).item<double>();
-  out.reward = masked_mean((reward(obs, in) - in.reward).pow(2), rows).item<double>();
-  out.value = masked_mean((value(obs, in) - in.value_target).pow(2), rows).item<double>();
+      masked_mean((transition(obs, in.joint_action) - in.next_obs).pow(2).sum({1, 2}), rows)
+          .item<double>();
+  out.reward = masked_mean((reward(obs, in.joint_action) - in.reward).pow(2), rows).item<double>();
+  out.value = masked_mean((value(obs) - in.value_target).pow(2), rows).item<double>();
   out.rows = rows.sum().item<double>();
   return out;
 }
@@ -144,9 +132,9 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
     rv_obs =
         in.obs * noise.select(3, 1).lt(most * keep_without_z.detach()).to(in.obs.scalar_type());
   }
-  auto t_full = transition(t_obs, in);
-  auto r_full = reward(rv_obs, in);
-  auto v_full = value(rv_obs, in);
+  auto t_full = transition(t_obs, in.joint_action);
+  auto r_full = reward(rv_obs, in.joint_action);
+  auto v_full = value(rv_obs);
   auto t_loss = masked_mean((t_full - in.next_obs).pow(2).sum({1, 2}), predictor_rows);
   auto r_loss = masked_mean((r_full - in.reward).pow(2), predictor_rows);
   auto v_loss = masked_mean((v_full - in.value_target).pow(2), predictor_rows);
@@ -170,11 +158,13 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
     keep_without_y = gate(most * keep_without_y, in.split_noise.select(3, 0));
     keep_without_z = gate(most * keep_without_z, in.split_noise.select(3, 1));
   }
-  auto y_term = masked_mean((transition(keep_without_y * in.obs, in) - t_target).pow(2).sum({1, 2}),
-                            split_rows);
+  auto y_term = masked_mean(
+      (transition(keep_without_y * in.obs, in.joint_action) - t_target).pow(2).sum({1, 2}),
+      split_rows);
   auto z_obs = keep_without_z * (in.split_keep.defined() ? in.obs * in.split_keep : in.obs);
   auto z_term = masked_mean(
-      (reward(z_obs, in) - r_target).pow(2) + (value(z_obs, in) - v_target).pow(2), split_rows);
+      (reward(z_obs, in.joint_action) - r_target).pow(2) + (value(z_obs) - v_target).pow(2),
+      split_rows);
   auto bottleneck = options_.beta * w.select(3, 0).sum();
   out.split = y_term + z_term + bottleneck;
   out.transition = t_loss.item<double>();

@@ -77,11 +77,6 @@ struct GuidanceModelOptions {
   // a feature at w near 1 is still tested (its gate's gradient does not vanish) and the
   // predictors still learn to do without it.
   double drop_floor = 0.0;
-  // T, R and V also take the previous joint action (zeros at an episode's first step). An
-  // observation does not show a weapon's cooldown, so a predictor without the last actions
-  // reads whatever else carries the action history, e.g. an action-controlled distractor.
-  // SMAC's global state has the last actions for the same reason.
-  bool last_action = false;
   // Per feature, the split decision it shares (0..ties-1, every index used): one logit
   // triple per tie, so features that describe one entity go to x, y or z together. Empty:
   // every feature decides alone (the design's).
@@ -92,9 +87,6 @@ struct GuidanceModelOptions {
 struct GuidanceBatch {
   torch::Tensor obs;           // [B, N, O]
   torch::Tensor joint_action;  // [B, N * A] one-hot per agent
-  // [B, N * A] the previous step's joint action, zeros at an episode's first step
-  // (GuidanceModelOptions::last_action).
-  torch::Tensor prev_joint_action;
   torch::Tensor next_obs;      // [B, N, O]
   torch::Tensor reward;        // [B] normalised
   torch::Tensor value_target;  // [B] normalised discounted return
@@ -154,13 +146,9 @@ class GuidanceModelImpl : public torch::nn::Module {
   const GuidanceModelOptions& options() const { return options_; }
 
  private:
-  // `obs` is `in.obs` with a part dropped; the actions come from `in`.
-  torch::Tensor transition(const torch::Tensor& obs, const GuidanceBatch& in);
-  torch::Tensor reward(const torch::Tensor& obs, const GuidanceBatch& in);
-  torch::Tensor value(const torch::Tensor& obs, const GuidanceBatch& in);
-  // T's and R's action input: the joint action, then with last_action the previous one.
-  torch::Tensor actions(const GuidanceBatch& in) const;
-  torch::Tensor last_actions(const GuidanceBatch& in) const;  // checked to be there
+  torch::Tensor transition(const torch::Tensor& obs, const torch::Tensor& joint_action);
+  torch::Tensor reward(const torch::Tensor& obs, const torch::Tensor& joint_action);
+  torch::Tensor value(const torch::Tensor& obs);
   // [B] 1 for the rows the split is tested on.
   torch::Tensor split_rows(const GuidanceBatch& batch) const;
 

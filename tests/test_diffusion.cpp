@@ -482,60 +482,6 @@ TEST_CASE("the split's drops for the predictors: T, R and V train on what the te
                       Catch::Contains("algo.guidance.drop_floor: needs guidance.split_drop"));
 }
 
-TEST_CASE("last_action: the predictors read the previous joint action the observation hides",
-          "[modules][guidance]") {
-  // 256 steps of 2 agents whose reward is 1 when agent 0's previous action was 1 (a weapon
-  // that fired last step), on observations of pure noise: only the last action tells it.
-  torch::manual_seed(7);
-  modules::GuidanceBatch b;
-  const int64_t rows = 256;
-  const auto action = torch::randint(0, 2, {rows + 1, 2});
-  b.obs = torch::randn({rows, 2, 3});
-  b.next_obs = torch::randn({rows, 2, 3});
-  b.joint_action = torch::one_hot(action.slice(0, 1), 2).flatten(1).to(torch::kFloat32);
-  b.prev_joint_action = torch::one_hot(action.slice(0, 0, rows), 2).flatten(1).to(torch::kFloat32);
-  b.reward = action.slice(0, 0, rows).select(1, 0).to(torch::kFloat32);
-  b.value_target = b.reward;
-  b.mask = torch::ones({rows});
-  b.held_out = torch::zeros({rows});
-  b.held_out.slice(0, 0, rows / 2).fill_(1);
-  auto train = [&](bool last_action) {
-    torch::manual_seed(5);
-    modules::GuidanceModelOptions o;
-    o.n_agents = 2;
-    o.obs_dim = 3;
-    o.n_actions = 2;
-    o.hidden = 32;
-    o.split_test = modules::SplitTest::held_out;
-    o.last_action = last_action;
-    modules::GuidanceModel model(o);
-    torch::optim::Adam optimizer(model->predictor_parameters(), torch::optim::AdamOptions(1e-2));
-    for (int step = 0; step < 300; ++step) {
-      optimizer.zero_grad();
-      model->losses(b).predictors.backward();
-      optimizer.step();
-    }
-    torch::NoGradGuard no_grad;
-    return model->errors_with(b, torch::ones({3}));  // on the held-out half
-  };
-  const auto with = train(true), without = train(false);
-  INFO("held-out reward error with the last action " << with.reward << ", without "
-                                                     << without.reward);
-  CHECK(with.reward < 0.02);
-  CHECK(with.value < 0.02);
-  CHECK(without.reward > 0.2);  // the reward's variance is 0.25
-
-  modules::GuidanceModelOptions o;
-  o.n_agents = 2;
-  o.obs_dim = 3;
-  o.n_actions = 2;
-  o.hidden = 8;
-  o.last_action = true;
-  modules::GuidanceModel model(o);
-  b.prev_joint_action = torch::Tensor();
-  REQUIRE_THROWS_WITH(model->losses(b), Catch::Contains("needs batch.prev_joint_action"));
-}
-
 TEST_CASE("a tied split: one decision per entity, its gradient the sum of its features'",
           "[modules][guidance]") {
   // Features 0 and 1 share a split, feature 2 has its own. The untied model is given the

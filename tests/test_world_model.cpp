@@ -309,13 +309,11 @@ TEST_CASE("UTOPIA: a run stopped at N and resumed to 2N equals the uninterrupted
       config["algo"]["behaviour"]["actor_input"] = "decoded";
       config["algo"]["behaviour"]["advantage_scale"] = "return_range";
       // and the split tested with sampled drops, whose gates draw from the update generator,
-      // on held-out episodes, its predictors trained on its drops, with the last actions
-      // (cut with the chunks)
+      // on held-out episodes, its predictors trained on its drops
       config["algo"]["guidance"]["split_drop"] = "sample";
       config["algo"]["guidance"]["split_test"] = "held_out";
       config["algo"]["guidance"]["predictor_drop"] = "split";
       config["algo"]["guidance"]["drop_floor"] = 0.1;
-      config["algo"]["guidance"]["last_action"] = true;
     }
     if (real) {  // the update on real episodes every 3 (some pending at the stop), which
                  // a KL target can stop early

@@ -229,7 +229,6 @@ ModelBased::Sample ModelBased::sample_batch(const std::vector<int64_t>& slots) {
   s.context = purifier_->context(prev_own.flatten(0, 1), h.flatten(0, 1))
                   .view({b, steps + 1, n_agents_, -1});
   s.returns = replay_.returns(slots, steps);
-  s.prev_actions = prev_own.slice(1, 0, steps);
   s.from_start = torch::ones({b});
   return s;
 }
@@ -247,8 +246,7 @@ void ModelBased::cut_to_chunks(Sample& s) {
   for (auto* x :
        {&s.x0, &s.context, &s.valid, &s.real_return, &s.data.obs, &s.data.state, &s.data.avail})
     *x = cut_sequences(*x, offset, length + 1);
-  for (auto* x : {&s.data.actions, &s.data.reward, &s.data.terminated, &s.data.filled, &s.returns,
-                  &s.prev_actions})
+  for (auto* x : {&s.data.actions, &s.data.reward, &s.data.terminated, &s.data.filled, &s.returns})
     *x = cut_sequences(*x, offset, length);
   s.from_start = (offset == 0).to(torch::kFloat32);
 }
@@ -267,9 +265,9 @@ void ModelBased::pad_to_steps(Sample& s, int64_t steps) {
     shape[1] = extra;
     x = torch::cat({x, torch::zeros(shape, x.options())}, 1);
   };
-  for (auto* x : {&s.x0, &s.context, &s.valid, &s.real_return, &s.data.obs, &s.data.state,
-                  &s.data.avail, &s.data.actions, &s.data.reward, &s.data.terminated,
-                  &s.data.filled, &s.returns, &s.prev_actions})
+  for (auto* x :
+       {&s.x0, &s.context, &s.valid, &s.real_return, &s.data.obs, &s.data.state, &s.data.avail,
+        &s.data.actions, &s.data.reward, &s.data.terminated, &s.data.filled, &s.returns})
     pad(*x);
 }
 
@@ -316,7 +314,6 @@ modules::GuidanceBatch ModelBased::all_guidance_rows(const Sample& s) const {
   g.obs = s.x0.slice(1, 0, steps).flatten(0, 1);
   g.next_obs = s.x0.slice(1, 1, steps + 1).flatten(0, 1);
   g.joint_action = one_hot_actions(s.data.actions, n_actions_).flatten(2).flatten(0, 1);
-  g.prev_joint_action = s.prev_actions.flatten(2).flatten(0, 1);
   g.reward = (s.data.reward / replay_.reward_scale()).flatten();
   g.value_target = (s.returns / replay_.return_scale()).flatten();
   g.mask = s.data.filled.flatten();
@@ -335,8 +332,8 @@ modules::GuidanceBatch ModelBased::guidance_batch(const Sample& s) {
   modules::GuidanceBatch g = all_guidance_rows(s);
   const auto filled = g.mask.nonzero().squeeze(1);
   const modules::PickedRows picked = at_most_batch_rows(filled, rank_rows(filled.size(0), group_));
-  for (auto* t : {&g.obs, &g.next_obs, &g.joint_action, &g.prev_joint_action, &g.reward,
-                  &g.value_target, &g.mask, &g.held_out})
+  for (auto* t :
+       {&g.obs, &g.next_obs, &g.joint_action, &g.reward, &g.value_target, &g.mask, &g.held_out})
     *t = t->index_select(0, picked.local);
   if (const double q = options_.guidance.context_dropout; q > 0) {
     const modules::BatchNoise noise = update_noise(picked.layout);

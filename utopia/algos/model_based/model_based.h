@@ -81,7 +81,6 @@ class ModelBased final : public Algorithm {
     data::EpisodeTensors data;
     torch::Tensor x0, context, valid;  // normalised obs [B, T+1, N, O], [B, T+1, N, C], [B, T+1]
     torch::Tensor returns;             // [B, T] discounted returns (the guidance value target)
-    torch::Tensor prev_actions;        // [B, T, N, A] one-hot, zeros at an episode's first step
     torch::Tensor from_start;          // [B] 1 where the sequence starts at the episode's start
     // [B, T+1] the real discounted reward over the horizon from each step (diagnostics),
     // computed on whole episodes before any cut.

@@ -111,7 +111,6 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
                         "the predictors train on)");
   }
   o.guidance.drop_floor = g.real("drop_floor", o.guidance.drop_floor, 0.0, 0.9);
-  o.guidance.last_action = g.flag("last_action", o.guidance.last_action);
   if (o.guidance.drop_floor > 0 && o.guidance.split_drop != modules::SplitDrop::sample &&
       o.guidance.predictor_drop == modules::PredictorDrop::none)
     throw ConfigError(g.key_path("drop_floor") +

@@ -121,8 +121,6 @@ struct GuidanceConfig {
   // the split's own drops, sampled (modules::PredictorDrop).
   modules::PredictorDrop predictor_drop = modules::PredictorDrop::none;
   double drop_floor = 0.0;  // the sampled drops' least drop probability (modules::GuidanceModel)
-  // The predictors also take the previous joint action (modules::GuidanceModelOptions).
-  bool last_action = false;
 };
 
 struct WorldModelConfig {
