@@ -109,7 +109,7 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
   const auto split_rows = this->split_rows(in);
   const auto predictor_rows = held_out ? in.mask * (1 - in.held_out) : in.mask;
 
-  // Predictors: accuracy on the full observations.
+  // Predictors: accuracy on the full observations (or on the split's drops).
   if ((in.predictor_keep.defined() || in.split_keep.defined()) && !held_out)
     throw std::invalid_argument("GuidanceModel: random contexts need the held-out split test");
   if (options_.predictor_drop == PredictorDrop::split && !held_out)
@@ -123,9 +123,7 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
     if (!in.predictor_noise.defined())
       throw std::invalid_argument("GuidanceModel: the split's drops need batch.predictor_noise");
     if (in.predictor_keep.defined())
-      throw std::invalid_argument(
-          "GuidanceModel: the split's drops and random contexts exclude "
-          "each other");
+      throw std::invalid_argument("GuidanceModel: the split's drops exclude random contexts");
     const auto noise = in.predictor_noise;
     const double most = 1 - options_.drop_floor;
     t_obs = in.obs * noise.select(3, 0).lt(most * keep_without_y.detach()).to(in.obs.scalar_type());
