@@ -117,6 +117,7 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
   auto w = agent_weights().unsqueeze(0);  // [1, N, O, 3]
   auto keep_without_y = w.select(3, 0) + w.select(3, 2);
   auto keep_without_z = w.select(3, 0) + w.select(3, 1);
+  const double most = 1 - options_.drop_floor;  // the sampled drops' largest keep probability
   auto t_obs = in.obs;
   auto rv_obs = in.predictor_keep.defined() ? in.obs * in.predictor_keep : in.obs;
   if (options_.predictor_drop == PredictorDrop::split) {
@@ -124,8 +125,7 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
       throw std::invalid_argument("GuidanceModel: the split's drops need batch.predictor_noise");
     if (in.predictor_keep.defined())
       throw std::invalid_argument("GuidanceModel: the split's drops exclude random contexts");
-    const auto noise = in.predictor_noise;
-    const double most = 1 - options_.drop_floor;
+    const auto& noise = in.predictor_noise;
     t_obs = in.obs * noise.select(3, 0).lt(most * keep_without_y.detach()).to(in.obs.scalar_type());
     rv_obs =
         in.obs * noise.select(3, 1).lt(most * keep_without_z.detach()).to(in.obs.scalar_type());
@@ -152,7 +152,6 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
       const auto q = p.clamp(1e-6, 1 - 1e-6), v = u.clamp(1e-6, 1 - 1e-6);
       return torch::sigmoid((torch::log(q / (1 - q)) + torch::log(v / (1 - v))) / t);
     };
-    const double most = 1 - options_.drop_floor;
     keep_without_y = gate(most * keep_without_y, in.split_noise.select(3, 0));
     keep_without_z = gate(most * keep_without_z, in.split_noise.select(3, 1));
   }

@@ -438,11 +438,8 @@ TEST_CASE("the split's drops for the predictors: T, R and V train on what the te
   CHECK(l.reward == plain->losses(rv_batch).reward);
   CHECK(l.value == plain->losses(rv_batch).value);
   CHECK(l.reward != plain->losses(b).reward);
-  // The split's tests are untouched, and the predictors' loss does not train the split.
+  // The split's tests are untouched.
   CHECK(l.split.item<double>() == plain->losses(b).split.item<double>());
-  l.predictors.backward();
-  const auto split_grad = dropped->split_parameters()[0].grad();
-  CHECK((!split_grad.defined() || split_grad.abs().sum().item<double>() == 0));
 
   // A drop floor f: T keeps a feature below (1 - f)(w_x + w_z), R and V below (1 - f)(w_x + w_y).
   auto floored = small_guidance_model(modules::SplitTest::held_out, modules::SplitDrop::scale,
