@@ -125,10 +125,14 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
       throw std::invalid_argument("GuidanceModel: the split's drops need batch.predictor_noise");
     if (in.predictor_keep.defined())
       throw std::invalid_argument("GuidanceModel: the split's drops exclude random contexts");
-    const auto& noise = in.predictor_noise;
-    t_obs = in.obs * noise.select(3, 0).lt(most * keep_without_y.detach()).to(in.obs.scalar_type());
-    rv_obs =
-        in.obs * noise.select(3, 1).lt(most * keep_without_z.detach()).to(in.obs.scalar_type());
+    const double q = options_.predictor_drop_fraction;
+    const auto keep = [&](const torch::Tensor& split_keep, const torch::Tensor& draw) {
+      auto p = most * split_keep.detach();
+      if (q != 1.0) p = 1 - q * (1 - p);
+      return in.obs * draw.lt(p).to(in.obs.scalar_type());
+    };
+    t_obs = keep(keep_without_y, in.predictor_noise.select(3, 0));
+    rv_obs = keep(keep_without_z, in.predictor_noise.select(3, 1));
   }
   auto t_full = transition(t_obs, in.joint_action);
   auto r_full = reward(rv_obs, in.joint_action);

@@ -77,6 +77,11 @@ struct GuidanceModelOptions {
   // a feature at w near 1 is still tested (its gate's gradient does not vanish) and the
   // predictors still learn to do without it.
   double drop_floor = 0.0;
+  // PredictorDrop::split drops a feature from the predictors' inputs with this fraction of
+  // the split's drop probability: T keeps it with 1 - q (1 - (1 - drop_floor)(w_x + w_z)),
+  // R and V likewise with w_x + w_y. Below 1, the predictors still learn to do without a
+  // distractor, but lean less on one of two features that duplicate each other.
+  double predictor_drop_fraction = 1.0;
   // Per feature, the split decision it shares (0..ties-1, every index used): one logit
   // triple per tie, so features that describe one entity go to x, y or z together. Empty:
   // every feature decides alone (the design's).

@@ -167,7 +167,8 @@ namespace {
 // batch of 6 random rows (seed 6): 5 real, 2 of them held out.
 modules::GuidanceModel small_guidance_model(
     modules::SplitTest test, modules::SplitDrop drop = modules::SplitDrop::scale,
-    modules::PredictorDrop predictor_drop = modules::PredictorDrop::none, double drop_floor = 0) {
+    modules::PredictorDrop predictor_drop = modules::PredictorDrop::none, double drop_floor = 0,
+    double predictor_drop_fraction = 1) {
   torch::manual_seed(5);
   modules::GuidanceModelOptions o;
   o.n_agents = 2;
@@ -178,6 +179,7 @@ modules::GuidanceModel small_guidance_model(
   o.split_drop = drop;
   o.predictor_drop = predictor_drop;
   o.drop_floor = drop_floor;
+  o.predictor_drop_fraction = predictor_drop_fraction;
   return modules::GuidanceModel(o);
 }
 
@@ -455,6 +457,26 @@ TEST_CASE("the split's drops for the predictors: T, R and V train on what the te
   CHECK(f.reward == plain->losses(rv_batch).reward);
   CHECK(f.value == plain->losses(rv_batch).value);
 
+  // A fraction q of the split's drop probability: T keeps a feature below
+  // 1 - q (1 - (w_x + w_z)), R and V below 1 - q (1 - (w_x + w_y)).
+  auto rarer = small_guidance_model(modules::SplitTest::held_out, modules::SplitDrop::scale,
+                                    modules::PredictorDrop::split, 0, 0.25);
+  {
+    torch::NoGradGuard no_grad;
+    rarer->split_parameters()[0].copy_(plain->split_parameters()[0]);
+  }
+  const auto rarer_keep_t =
+      b.predictor_noise.select(3, 0).lt(1 - 0.25 * (1 - (w_x + w_z))).to(torch::kFloat32);
+  const auto rarer_keep_rv =
+      b.predictor_noise.select(3, 1).lt(1 - 0.25 * (1 - (w_x + w_y))).to(torch::kFloat32);
+  REQUIRE(rarer_keep_t.sum().item<float>() > keep_t.sum().item<float>());  // fewer drops
+  t_batch.obs = b.obs * rarer_keep_t;
+  rv_batch.obs = b.obs * rarer_keep_rv;
+  const auto r = rarer->losses(b);
+  CHECK(r.transition == plain->losses(t_batch).transition);
+  CHECK(r.reward == plain->losses(rv_batch).reward);
+  CHECK(r.value == plain->losses(rv_batch).value);
+
   b.predictor_noise = torch::Tensor();
   REQUIRE_THROWS_WITH(dropped->losses(b), Catch::Contains("need batch.predictor_noise"));
   auto config = [](const char* split_test, double context_dropout) {
@@ -477,6 +499,12 @@ TEST_CASE("the split's drops for the predictors: T, R and V train on what the te
       {"algo", {{"name", "utopia"}, {"guidance", {{"drop_floor", 0.1}}}}}};
   REQUIRE_THROWS_WITH(runner::parse_experiment(floor_alone, "x"),
                       Catch::Contains("algo.guidance.drop_floor: needs guidance.split_drop"));
+  const nlohmann::json fraction_alone = {
+      {"env", {{"name", "mmdp"}}},
+      {"algo", {{"name", "utopia"}, {"guidance", {{"predictor_drop_fraction", 0.5}}}}}};
+  REQUIRE_THROWS_WITH(
+      runner::parse_experiment(fraction_alone, "x"),
+      Catch::Contains("algo.guidance.predictor_drop_fraction: needs guidance.predictor_drop"));
 }
 
 TEST_CASE("a tied split: one decision per entity, its gradient the sum of its features'",

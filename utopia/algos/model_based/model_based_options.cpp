@@ -116,6 +116,13 @@ ModelBasedOptions parse_model_based_options(ConfigReader& c, const std::string& 
     throw ConfigError(g.key_path("drop_floor") +
                       ": needs guidance.split_drop \"sample\" or guidance.predictor_drop "
                       "\"split\" (it bounds sampled drops)");
+  o.guidance.predictor_drop_fraction =
+      g.real("predictor_drop_fraction", o.guidance.predictor_drop_fraction, 0.01, 1.0);
+  if (o.guidance.predictor_drop_fraction != 1.0 &&
+      o.guidance.predictor_drop == modules::PredictorDrop::none)
+    throw ConfigError(g.key_path("predictor_drop_fraction") +
+                      ": needs guidance.predictor_drop \"split\" (it scales the predictors' "
+                      "drops)");
 
   auto w = c.section("world_model");
   auto& m = o.world_model;

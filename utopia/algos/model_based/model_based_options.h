@@ -121,6 +121,7 @@ struct GuidanceConfig {
   // the split's own drops, sampled (modules::PredictorDrop).
   modules::PredictorDrop predictor_drop = modules::PredictorDrop::none;
   double drop_floor = 0.0;  // the sampled drops' least drop probability (modules::GuidanceModel)
+  double predictor_drop_fraction = 1.0;  // of the split's drop probability (modules::GuidanceModel)
 };
 
 struct WorldModelConfig {

@@ -221,6 +221,7 @@ GuidedDiffusionPurifier::GuidedDiffusionPurifier(const ModelBasedOptions& option
   g.gate_temperature = options.guidance.gate_temperature;
   g.predictor_drop = options.guidance.predictor_drop;
   g.drop_floor = options.guidance.drop_floor;
+  g.predictor_drop_fraction = options.guidance.predictor_drop_fraction;
   if (options.guidance.split_tying == SplitTying::entity) g.feature_tie = shape_.feature_entity;
   guidance_ = modules::GuidanceModel(g);
   predictor_optimizer_ = std::make_unique<torch::optim::Adam>(
