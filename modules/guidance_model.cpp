@@ -128,7 +128,7 @@ GuidanceLosses GuidanceModelImpl::losses(const GuidanceBatch& in) {
     const double q = options_.predictor_drop_fraction;
     const auto keep = [&](const torch::Tensor& split_keep, const torch::Tensor& draw) {
       auto p = most * split_keep.detach();
-      if (q != 1.0) p = 1 - q * (1 - p);
+      if (q != 1.0) p = 1 - q * (1 - p);  // q = 1 keeps the full drops bit for bit
       return in.obs * draw.lt(p).to(in.obs.scalar_type());
     };
     t_obs = keep(keep_without_y, in.predictor_noise.select(3, 0));

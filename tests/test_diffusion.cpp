@@ -432,13 +432,24 @@ TEST_CASE("the split's drops for the predictors: T, R and V train on what the te
   const auto keep_rv = b.predictor_noise.select(3, 1).lt(w_x + w_y).to(torch::kFloat32);
   REQUIRE(keep_t.min().item<float>() == 0);  // the draws drop something in both
   REQUIRE(keep_rv.min().item<float>() == 0);
-  modules::GuidanceBatch t_batch = b, rv_batch = b;
-  t_batch.obs = b.obs * keep_t;
-  rv_batch.obs = b.obs * keep_rv;
-  const auto l = dropped->losses(b);
-  CHECK(l.transition == plain->losses(t_batch).transition);
-  CHECK(l.reward == plain->losses(rv_batch).reward);
-  CHECK(l.value == plain->losses(rv_batch).value);
+  // A model's predictors train on what the plain model's do on hand-masked batches; the
+  // split's logits are copied from the plain model first.
+  const auto check_trains_on = [&](modules::GuidanceModel& model, const torch::Tensor& t_keep,
+                                   const torch::Tensor& rv_keep) {
+    {
+      torch::NoGradGuard no_grad;
+      model->split_parameters()[0].copy_(plain->split_parameters()[0]);
+    }
+    modules::GuidanceBatch t_batch = b, rv_batch = b;
+    t_batch.obs = b.obs * t_keep;
+    rv_batch.obs = b.obs * rv_keep;
+    const auto l = model->losses(b);
+    CHECK(l.transition == plain->losses(t_batch).transition);
+    CHECK(l.reward == plain->losses(rv_batch).reward);
+    CHECK(l.value == plain->losses(rv_batch).value);
+    return l;
+  };
+  const auto l = check_trains_on(dropped, keep_t, keep_rv);
   CHECK(l.reward != plain->losses(b).reward);
   // The split's tests are untouched.
   CHECK(l.split.item<double>() == plain->losses(b).split.item<double>());
@@ -446,36 +457,19 @@ TEST_CASE("the split's drops for the predictors: T, R and V train on what the te
   // A drop floor f: T keeps a feature below (1 - f)(w_x + w_z), R and V below (1 - f)(w_x + w_y).
   auto floored = small_guidance_model(modules::SplitTest::held_out, modules::SplitDrop::scale,
                                       modules::PredictorDrop::split, 0.5);
-  {
-    torch::NoGradGuard no_grad;
-    floored->split_parameters()[0].copy_(plain->split_parameters()[0]);
-  }
-  t_batch.obs = b.obs * b.predictor_noise.select(3, 0).lt(0.5 * (w_x + w_z)).to(torch::kFloat32);
-  rv_batch.obs = b.obs * b.predictor_noise.select(3, 1).lt(0.5 * (w_x + w_y)).to(torch::kFloat32);
-  const auto f = floored->losses(b);
-  CHECK(f.transition == plain->losses(t_batch).transition);
-  CHECK(f.reward == plain->losses(rv_batch).reward);
-  CHECK(f.value == plain->losses(rv_batch).value);
+  check_trains_on(floored, b.predictor_noise.select(3, 0).lt(0.5 * (w_x + w_z)).to(torch::kFloat32),
+                  b.predictor_noise.select(3, 1).lt(0.5 * (w_x + w_y)).to(torch::kFloat32));
 
   // A fraction q of the split's drop probability: T keeps a feature below
   // 1 - q (1 - (w_x + w_z)), R and V below 1 - q (1 - (w_x + w_y)).
   auto rarer = small_guidance_model(modules::SplitTest::held_out, modules::SplitDrop::scale,
                                     modules::PredictorDrop::split, 0, 0.25);
-  {
-    torch::NoGradGuard no_grad;
-    rarer->split_parameters()[0].copy_(plain->split_parameters()[0]);
-  }
   const auto rarer_keep_t =
       b.predictor_noise.select(3, 0).lt(1 - 0.25 * (1 - (w_x + w_z))).to(torch::kFloat32);
   const auto rarer_keep_rv =
       b.predictor_noise.select(3, 1).lt(1 - 0.25 * (1 - (w_x + w_y))).to(torch::kFloat32);
   REQUIRE(rarer_keep_t.sum().item<float>() > keep_t.sum().item<float>());  // fewer drops
-  t_batch.obs = b.obs * rarer_keep_t;
-  rv_batch.obs = b.obs * rarer_keep_rv;
-  const auto r = rarer->losses(b);
-  CHECK(r.transition == plain->losses(t_batch).transition);
-  CHECK(r.reward == plain->losses(rv_batch).reward);
-  CHECK(r.value == plain->losses(rv_batch).value);
+  check_trains_on(rarer, rarer_keep_t, rarer_keep_rv);
 
   b.predictor_noise = torch::Tensor();
   REQUIRE_THROWS_WITH(dropped->losses(b), Catch::Contains("need batch.predictor_noise"));
