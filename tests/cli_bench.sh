@@ -58,6 +58,26 @@ diff <(values "$dir/whole") <(values "$dir/parts") > "$dir.diff" ||
 diff <(cut -d, -f1-12 "$dir/whole/summary.csv") <(cut -d, -f1-12 "$dir/parts/summary.csv") \
   > /dev/null || fail "summary.csv differs"
 
+# 2b. A cell resumed for a raised budget takes the suite's checkpoint settings as they are now
+# (they change no number): the newest one kept, and the earliest at or past 200.
+cat > "$dir.raised.json" << JSON
+{"entries": [
+  {"label": "QMIX", "experiment": "$source/experiments/mmdp_qmix.json",
+   "set": {"eval.interval": 100, "eval.episodes": 2, "checkpoint.interval": 100}}],
+ "seeds": [1],
+ "presets": {"short": {"set": {"train.env_steps": 300}},
+             "long": {"set": {"train.env_steps": 600, "checkpoint.keep": 1,
+                              "checkpoint.keep_steps": [200]}}}}
+JSON
+for preset in short long; do
+  "$utopia" bench "$dir.raised.json" --preset $preset --out "$dir/raised" --quiet \
+    > "$dir.raised.$preset.txt" 2>&1 || fail "the $preset suite failed: $(cat "$dir.raised.$preset.txt")"
+  ls "$dir"/raised/runs/QMIX/seed1/checkpoints > "$dir.raised.$preset.ckpts"
+done
+[ "$(wc -l < "$dir.raised.short.ckpts")" = 3 ] || fail "short: $(cat "$dir.raised.short.ckpts")"
+[ "$(cut -c6-17 "$dir.raised.long.ckpts" | sed 's/^0*//' | cut -c1 | tr -d '\n')" = 26 ] ||
+  fail "the resumed cell kept $(cat "$dir.raised.long.ckpts"), not the 2xx and the 6xx ones"
+
 # 3. A cell that fails: recorded with its exit code and error; the others finish.
 cat > "$dir.failing.json" << JSON
 {"entries": [

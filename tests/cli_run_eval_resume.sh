@@ -32,19 +32,24 @@ assert evals and all(r["eval/length_mean"] == r["eval/end_step_mean"] for r in e
 PY
 
 # resume under a new budget and a new checkpoint schedule (saved every 300 steps, then
-# every 100): a checkpoint in each hundred from 600 to 900, and config.json says so.
-"$utopia" resume "$dir" --env-steps 900 --checkpoint-interval 100 --checkpoint-keep 10 --quiet \
+# every 100 from 700 to 900, keeping the newest 2 and the earliest at or past the milestone
+# 300, the run's first), and config.json says so.
+"$utopia" resume "$dir" --env-steps 900 --checkpoint-interval 100 --checkpoint-keep 2 \
+  --checkpoint-keep-steps 300 --quiet \
   > "$dir.resume.txt" 2>&1 || fail "resume exited $?: $(cat "$dir.resume.txt")"
 grep -q '"env_steps": 9[0-9][0-9]' "$dir/summary.json" || fail "resume did not reach 900 steps"
-python3 - "$dir" <<'PY' || fail "resume --checkpoint-interval 100 did not checkpoint every 100 steps"
+python3 - "$dir" <<'PY' || fail "resume --checkpoint-interval 100 --checkpoint-keep 2 --checkpoint-keep-steps 300 kept the wrong checkpoints"
 import json, os, sys
 d = sys.argv[1]
 steps = sorted(int(f[5:-5]) for f in os.listdir(d + "/checkpoints") if f.endswith(".utck"))
-hundreds = [s // 100 for s in steps if s > 650]
-assert hundreds == [7, 8, 9], steps
+assert [s // 100 for s in steps] == [3, 8, 9], steps
 config = json.load(open(d + "/config.json"))
-assert config["checkpoint"] == {"interval": 100, "keep": 10}, config["checkpoint"]
+assert config["checkpoint"] == {"interval": 100, "keep": 2, "keep_steps": [300]}, config["checkpoint"]
 PY
+code=0
+"$utopia" resume "$dir" --checkpoint-keep-steps 300,x > "$dir.badsteps.txt" 2>&1 || code=$?
+[ "$code" = 2 ] && grep -q '"x" is not a positive number of env steps' "$dir.badsteps.txt" ||
+  fail "a bad --checkpoint-keep-steps exited $code: $(cat "$dir.badsteps.txt")"
 
 # resume --episodes N with a changed N (an episode budget is not part of what a checkpoint
 # must match): the run continues to N episodes and config.json holds the new budget.

@@ -59,3 +59,25 @@ TEST_CASE("checkpoints are listed by step and pruned to the newest K", "[core][c
   REQUIRE(all[1].env_steps == 1000);
   fs::remove_all(dir);
 }
+
+TEST_CASE("pruning keeps the earliest checkpoint at or past each milestone, with its shards",
+          "[core][checkpoint]") {
+  fs::path dir = fs::temp_directory_path() / "utopia_test_ckpt_milestones";
+  fs::remove_all(dir);
+  for (int64_t step : {100, 200, 300, 1000, 1100, 1200}) {
+    const std::string path = checkpoint_path(dir.string(), step);
+    write_checkpoint_file(checkpoint_shard_path(path, 1), "shard");
+    write_checkpoint_file(path, "x");
+  }
+  // Newest 2: 1100, 1200. Milestone 150 keeps 200, 1000 keeps 1000 itself, 5000 none yet.
+  prune_checkpoints(dir.string(), 2, {150, 1000, 5000});
+  std::vector<int64_t> steps;
+  for (const auto& c : list_checkpoints(dir.string())) steps.push_back(c.env_steps);
+  REQUIRE(steps == std::vector<int64_t>{200, 1000, 1100, 1200});
+  for (int64_t step : {100, 200, 300, 1000, 1100, 1200}) {
+    const bool kept = step != 100 && step != 300;
+    CAPTURE(step);
+    REQUIRE(fs::exists(checkpoint_shard_path(checkpoint_path(dir.string(), step), 1)) == kept);
+  }
+  fs::remove_all(dir);
+}

@@ -16,6 +16,7 @@
 #include <thread>
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <nlohmann/json.hpp>
 
 #include "utopia/bench/report.h"
@@ -211,14 +212,22 @@ class SuiteProgress {
   Clock::time_point last_{};
 };
 
-// The command that runs (or resumes) a cell into its run directory.
+// The command that runs (or resumes) a cell into its run directory. A resumed cell takes
+// the suite file's budgets and checkpoint settings as they are now (neither changes its
+// numbers), so a suite edited to keep fewer checkpoints keeps fewer in its unfinished cells.
 std::vector<std::string> cell_command(const Cell& c, const fs::path& run_dir, bool resume,
                                       const std::string& utopia) {
   std::vector<std::string> args = {utopia};
   if (resume) {
+    const nlohmann::json& checkpoint = c.config.at("checkpoint");
+    std::vector<std::string> milestones;
+    for (const auto& m : checkpoint.at("keep_steps")) milestones.push_back(m.dump());
     args.insert(args.end(),
                 {"resume", run_dir.string(), "--quiet", "--env-steps", std::to_string(c.env_steps),
-                 "--episodes", std::to_string(c.episodes)});
+                 "--episodes", std::to_string(c.episodes), "--checkpoint-interval",
+                 checkpoint.at("interval").dump(), "--checkpoint-keep",
+                 checkpoint.at("keep").dump(), "--checkpoint-keep-steps",
+                 fmt::format("{}", fmt::join(milestones, ","))});
   } else {
     fs::create_directories(run_dir.parent_path());
     args.insert(args.end(), {"run", c.experiment, "--out", run_dir.string(), "--quiet", "--seed",

@@ -3,10 +3,13 @@
 // order (resumable), 3 stopped at once by a second signal.
 #include <unistd.h>
 
+#include <algorithm>
+#include <cctype>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <optional>
+#include <sstream>
 
 #include <fmt/format.h>
 #include <fmt/ranges.h>
@@ -188,8 +191,32 @@ int cmd_run(const std::string& file, const std::vector<std::string>& sets,
 struct ResumeChanges {
   std::optional<int64_t> env_steps, episodes, checkpoint_interval;
   std::optional<int> checkpoint_keep;
-  bool any() const { return env_steps || episodes || checkpoint_interval || checkpoint_keep; }
+  std::optional<std::string> checkpoint_keep_steps;  // "25000,50000"; "" for none
+  bool any() const {
+    return env_steps || episodes || checkpoint_interval || checkpoint_keep ||
+           checkpoint_keep_steps;
+  }
 };
+
+// "25000,50000" as env-step milestones ("" for none).
+std::vector<int64_t> milestones_of(const std::string& text) {
+  std::vector<int64_t> out;
+  if (text.empty()) return out;
+  std::stringstream items(text);
+  for (std::string item; std::getline(items, item, ',');) {
+    const bool digits = !item.empty() && item.size() <= 15 &&
+                        std::all_of(item.begin(), item.end(), [](char ch) { return std::isdigit(ch); });
+    if (!digits || std::stoll(item) < 1)
+      throw UserError(fmt::format(
+          "--checkpoint-keep-steps \"{}\": \"{}\" is not a positive number of env steps (expected "
+          "milestones such as 25000,50000, or \"\" for none).",
+          text, item));
+    out.push_back(std::stoll(item));
+  }
+  if (text.back() == ',')
+    throw UserError(fmt::format("--checkpoint-keep-steps \"{}\" ends with a comma.", text));
+  return out;
+}
 
 int cmd_resume(const std::string& run_dir, const ResumeChanges& changes, bool quiet,
                const DistributedFlags& flags) {
@@ -204,6 +231,8 @@ int cmd_resume(const std::string& run_dir, const ResumeChanges& changes, bool qu
     if (changes.checkpoint_interval)
       config["checkpoint"]["interval"] = *changes.checkpoint_interval;
     if (changes.checkpoint_keep) config["checkpoint"]["keep"] = *changes.checkpoint_keep;
+    if (changes.checkpoint_keep_steps)
+      config["checkpoint"]["keep_steps"] = milestones_of(*changes.checkpoint_keep_steps);
     x = runner::parse_experiment(config, x.name);
     options.rewrite_config = true;
   }
@@ -602,6 +631,10 @@ int main(int argc, char** argv) {
       ->add_option("--checkpoint-keep", resume_changes.checkpoint_keep,
                    "newest checkpoints kept from here on (checkpoint.keep)")
       ->check(CLI::Range(1, 1000));
+  resume
+      ->add_option("--checkpoint-keep-steps", resume_changes.checkpoint_keep_steps,
+                   "env-step milestones whose earliest checkpoint at or past is kept as well "
+                   "(checkpoint.keep_steps), e.g. 25000,50000; \"\" for none");
   resume->add_flag("--quiet", quiet, "no progress line or log on stderr");
   add_distributed(resume);
 

@@ -221,15 +221,18 @@ std::string checkpoint_shard_path(const std::string& path, int rank) {
   return path.substr(0, path.size() - suffix.size()) + fmt::format(".rank{}", rank) + suffix;
 }
 
-void prune_checkpoints(const std::string& dir, int keep) {
+void prune_checkpoints(const std::string& dir, int keep, const std::vector<int64_t>& milestones) {
   auto all = list_checkpoints(dir);
   std::set<int64_t> kept;
-  for (size_t i = 0; i < all.size(); ++i) {
-    if (i + static_cast<size_t>(keep) < all.size())
-      fs::remove(all[i].path);
-    else
-      kept.insert(all[i].env_steps);
+  for (size_t i = 0; i < all.size(); ++i)
+    if (i + static_cast<size_t>(keep) >= all.size()) kept.insert(all[i].env_steps);
+  for (int64_t milestone : milestones) {
+    auto first = std::find_if(all.begin(), all.end(),
+                              [&](const CheckpointEntry& c) { return c.env_steps >= milestone; });
+    if (first != all.end()) kept.insert(first->env_steps);
   }
+  for (const CheckpointEntry& c : all)
+    if (kept.count(c.env_steps) == 0) fs::remove(c.path);
   if (all.empty()) return;
   static const std::regex kShard(R"(ckpt-(\d{1,18})\.rank\d+\.utck)");
   for (const auto& entry : fs::directory_iterator(dir)) {

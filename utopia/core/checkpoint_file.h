@@ -32,8 +32,10 @@ std::string checkpoint_path(const std::string& dir, int64_t env_steps);
 // The shard of rank `rank` > 0 beside a data-parallel run's checkpoint `path` (which is
 // rank 0's, written after every other shard): ckpt-<env_steps>.rank<R>.utck.
 std::string checkpoint_shard_path(const std::string& path, int rank);
-// Deletes all but the newest `keep` checkpoints, with their shards, and the shards of
-// checkpoints never completed that are older than the newest one.
-void prune_checkpoints(const std::string& dir, int keep);
+// Deletes all but the newest `keep` checkpoints and the earliest one at or past each of
+// `milestones` (env steps), with their shards, and the shards of checkpoints never
+// completed that are older than the newest one.
+void prune_checkpoints(const std::string& dir, int keep,
+                       const std::vector<int64_t>& milestones = {});
 
 }  // namespace utopia

@@ -68,6 +68,7 @@ Experiment parse_experiment(const json& input, const std::string& default_name) 
   ConfigReader checkpoint = root.section("checkpoint");
   e.checkpoint.interval = checkpoint.integer("interval", e.checkpoint.interval, 1);
   e.checkpoint.keep = static_cast<int>(checkpoint.integer("keep", e.checkpoint.keep, 1, 1000));
+  e.checkpoint.keep_steps = checkpoint.integer_list("keep_steps", e.checkpoint.keep_steps, 1);
 
   ConfigReader log = root.section("log");
   e.log.interval = log.integer("interval", e.log.interval, 0);

@@ -31,6 +31,9 @@ struct EvalOptions {
 struct CheckpointOptions {
   int64_t interval = 50000;  // env steps between checkpoints (and one at the end)
   int keep = 3;              // newest checkpoints kept
+  // Milestones in env steps: the earliest checkpoint at or past each is kept as well, so a
+  // long run can keep, say, its 25K state for forks without keeping every checkpoint.
+  std::vector<int64_t> keep_steps;
 };
 
 struct LogOptions {

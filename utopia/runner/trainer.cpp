@@ -246,7 +246,7 @@ void Trainer::save() {
   }
   if (leader()) {
     save_checkpoint(path, x_.config, st_, *algorithm_);
-    prune_checkpoints(checkpoint_dir_, x_.checkpoint.keep);
+    prune_checkpoints(checkpoint_dir_, x_.checkpoint.keep, x_.checkpoint.keep_steps);
   }
   log_only(fmt::format("checkpoint {}", path));
   saved_at_ = st_.env_steps;
