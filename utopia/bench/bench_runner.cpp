@@ -222,12 +222,12 @@ std::vector<std::string> cell_command(const Cell& c, const fs::path& run_dir, bo
     const nlohmann::json& checkpoint = c.config.at("checkpoint");
     std::vector<std::string> milestones;
     for (const auto& m : checkpoint.at("keep_steps")) milestones.push_back(m.dump());
-    args.insert(args.end(),
-                {"resume", run_dir.string(), "--quiet", "--env-steps", std::to_string(c.env_steps),
-                 "--episodes", std::to_string(c.episodes), "--checkpoint-interval",
-                 checkpoint.at("interval").dump(), "--checkpoint-keep",
-                 checkpoint.at("keep").dump(), "--checkpoint-keep-steps",
-                 fmt::format("{}", fmt::join(milestones, ","))});
+    args.insert(
+        args.end(),
+        {"resume", run_dir.string(), "--quiet", "--env-steps", std::to_string(c.env_steps),
+         "--episodes", std::to_string(c.episodes), "--checkpoint-interval",
+         checkpoint.at("interval").dump(), "--checkpoint-keep", checkpoint.at("keep").dump(),
+         "--checkpoint-keep-steps", fmt::format("{}", fmt::join(milestones, ","))});
   } else {
     fs::create_directories(run_dir.parent_path());
     args.insert(args.end(), {"run", c.experiment, "--out", run_dir.string(), "--quiet", "--seed",

@@ -193,8 +193,7 @@ struct ResumeChanges {
   std::optional<int> checkpoint_keep;
   std::optional<std::string> checkpoint_keep_steps;  // "25000,50000"; "" for none
   bool any() const {
-    return env_steps || episodes || checkpoint_interval || checkpoint_keep ||
-           checkpoint_keep_steps;
+    return env_steps || episodes || checkpoint_interval || checkpoint_keep || checkpoint_keep_steps;
   }
 };
 
@@ -205,7 +204,8 @@ std::vector<int64_t> milestones_of(const std::string& text) {
   std::stringstream items(text);
   for (std::string item; std::getline(items, item, ',');) {
     const bool digits = !item.empty() && item.size() <= 15 &&
-                        std::all_of(item.begin(), item.end(), [](char ch) { return std::isdigit(ch); });
+                        std::all_of(item.begin(), item.end(),
+                                    [](unsigned char ch) { return std::isdigit(ch) != 0; });
     if (!digits || std::stoll(item) < 1)
       throw UserError(fmt::format(
           "--checkpoint-keep-steps \"{}\": \"{}\" is not a positive number of env steps (expected "
@@ -631,10 +631,9 @@ int main(int argc, char** argv) {
       ->add_option("--checkpoint-keep", resume_changes.checkpoint_keep,
                    "newest checkpoints kept from here on (checkpoint.keep)")
       ->check(CLI::Range(1, 1000));
-  resume
-      ->add_option("--checkpoint-keep-steps", resume_changes.checkpoint_keep_steps,
-                   "env-step milestones whose earliest checkpoint at or past is kept as well "
-                   "(checkpoint.keep_steps), e.g. 25000,50000; \"\" for none");
+  resume->add_option("--checkpoint-keep-steps", resume_changes.checkpoint_keep_steps,
+                     "env-step milestones; the earliest checkpoint at or past each is kept as well "
+                     "(checkpoint.keep_steps), e.g. 25000,50000; \"\" for none");
   resume->add_flag("--quiet", quiet, "no progress line or log on stderr");
   add_distributed(resume);
 
