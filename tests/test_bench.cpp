@@ -3,9 +3,11 @@
 // hand-computed values.
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 
 #include <catch2/catch.hpp>
 
+#include "utopia/bench/report.h"
 #include "utopia/bench/stats.h"
 #include "utopia/bench/suite.h"
 #include "utopia/core/errors.h"
@@ -188,4 +190,73 @@ TEST_CASE("the worst evaluation after first reaching a threshold", "[bench]") {
       {200, 20}, {400, 5}, {600, 7}, {800, 5}};
   REQUIRE(bench::worst_after_threshold(end_steps, 5, false) == 7);
   REQUIRE_FALSE(bench::worst_after_threshold({}, 5, false).has_value());
+}
+
+TEST_CASE("a report of a suite under way counts a running cell only where its figure is final",
+          "[bench]") {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / "utopia_test_report_partial";
+  fs::remove_all(dir);
+  // Label A: seed 1 finished (0.9 first at 200, a dip to 0.5 at 300), seed 2 running and
+  // past the threshold (at 100), seed 3 running and below it. Win rates at steps 100-400.
+  struct Run {
+    uint64_t seed;
+    std::vector<double> win;
+    bool finished;
+  };
+  const std::vector<Run> runs = {
+      {1, {0.2, 0.9, 0.5, 1.0}, true}, {2, {0.95, 0.7}, false}, {3, {0.1, 0.3, 0.4}, false}};
+  nlohmann::json cells = nlohmann::json::array();
+  for (const Run& r : runs) {
+    const std::string rel = "runs/A/seed" + std::to_string(r.seed);
+    fs::create_directories(dir / rel);
+    std::ofstream metrics(dir / rel / "metrics.jsonl");
+    for (size_t i = 0; i < r.win.size(); ++i)
+      metrics << nlohmann::json{{"env_steps", 100 * (i + 1)}, {"eval/win_rate", r.win[i]}}.dump()
+              << "\n";
+    nlohmann::json summary = {{"finished", r.finished}};
+    if (r.finished) summary.update({{"wall_seconds", 40.0}, {"sps", 10.0}});
+    std::ofstream(dir / rel / "summary.json") << summary.dump();
+    cells.push_back({{"id", "A/seed" + std::to_string(r.seed)},
+                     {"label", "A"},
+                     {"axes", nlohmann::json::array()},
+                     {"seed", r.seed},
+                     {"dir", rel}});
+  }
+  const nlohmann::json suite = {{"suite", "partial.json"},
+                                {"description", "a suite under way"},
+                                {"preset", "full"},
+                                {"report",
+                                 {{"metric", "eval/win_rate"},
+                                  {"higher_is_better", true},
+                                  {"budgets", {200, 0}},
+                                  {"threshold_metric", ""},
+                                  {"threshold", 0.9},
+                                  {"bootstrap_resamples", 100}}},
+                                {"cells", cells}};
+  std::ofstream(dir / "suite.json") << suite.dump();
+  bench::write_report(dir.string());
+
+  std::ifstream in(dir / "summary.csv");
+  std::string header, at_200, at_end;
+  std::getline(in, header);
+  std::getline(in, at_200);
+  std::getline(in, at_end);
+  REQUIRE(header ==
+          "label,group,budget,n,mean,std,iqm,iqm_ci_low,iqm_ci_high,reached,"
+          "median_steps_to_threshold,worst_after_threshold,mean_wall_seconds,mean_sps");
+  // At 200: seeds 1-3 have passed it (0.9, 0.7, 0.3), mean 0.6333; 2 of the 2 that count
+  // (seed 3 has neither reached it nor finished) reached 0.9, at 200 and 100, median 150;
+  // the worst up to 200 after the threshold is seed 2's 0.7; wall time: seed 1's alone.
+  CHECK(at_200.rfind("A,-,200,3,0.633333,", 0) == 0);
+  CHECK(at_200.substr(at_200.find(",2/2,")) == ",2/2,150,0.7,40.0,10.0");
+  // The end of each run: seed 1 alone (1.0), its worst after the threshold 0.5.
+  CHECK(at_end.rfind("A,-,final,1,1,", 0) == 0);
+  CHECK(at_end.substr(at_end.find(",2/2,")) == ",2/2,150,0.5,40.0,10.0");
+  std::stringstream md;
+  md << std::ifstream(dir / "results.md").rdbuf();
+  CHECK(md.str().find("| A | 2/2, median 150; worst after it 0.5 (seed 1) |") != std::string::npos);
+  CHECK(md.str().find("| A | 40 s, 10 SPS |") != std::string::npos);
+  CHECK(md.str().find("2 of 3 cells have not finished.") != std::string::npos);
+  fs::remove_all(dir);
 }

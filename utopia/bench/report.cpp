@@ -206,15 +206,20 @@ ReportResult write_report(const std::string& suite_dir) {
     if (!c.present) continue;
     std::optional<int64_t> to_threshold;
     if (threshold) to_threshold = steps_to_threshold(c.threshold_curve, threshold_value, higher);
-    reached[label][group].push_back(to_threshold);
+    // A cell still running counts where its figure is final: a threshold it has reached,
+    // a budget it has passed. It has not failed to reach the threshold yet, and its wall
+    // time and last evaluation are not those of a whole run.
+    if (c.finished || to_threshold) reached[label][group].push_back(to_threshold);
     const uint64_t seed = c.record.at("seed").get<uint64_t>();
-    if (threshold)
+    if (threshold && c.finished)
       if (auto w = worst_after_threshold(c.threshold_curve, threshold_value, higher))
         worst_after_all[label][group].emplace_back(*w, seed);
-    walls[label][group].push_back(c.wall_seconds);
-    rates[label][group].push_back(c.sps);
+    if (c.finished) {
+      walls[label][group].push_back(c.wall_seconds);
+      rates[label][group].push_back(c.sps);
+    }
     for (int64_t b : budgets) {
-      auto point = at_budget(c.curve, b);
+      auto point = b == 0 && !c.finished ? std::nullopt : at_budget(c.curve, b);
       if (point) scores[label][group][b].push_back(point->second);
       // Up to the evaluation that stands for the budget (the whole curve for "final").
       std::optional<double> worst;
@@ -329,8 +334,11 @@ ReportResult write_report(const std::string& suite_dir) {
   int missing = 0;
   for (const CellData& c : cells) missing += !c.present || !c.finished;
   if (missing > 0)
-    md += fmt::format("\n{} of {} cells have not finished; the tables hold what they have.\n",
-                      missing, cells.size());
+    md += fmt::format(
+        "\n{} of {} cells have not finished. The tables hold what is final: a value at a budget "
+        "a cell has passed, a threshold it has reached; the end of a run, a threshold not "
+        "reached, the worst evaluation after it and wall times count finished cells only.\n",
+        missing, cells.size());
 
   ReportResult result;
   for (const auto& [name, contents] : std::vector<std::pair<std::string, std::string>>{
