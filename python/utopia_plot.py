@@ -84,6 +84,14 @@ def save(fig, stem):
     fig.savefig(stem + ".svg")
 
 
+def legend_label(label, dirs, cells):
+    """"UTOPIA (3 seeds, 1 running)": the seeds whose curves are drawn, and how many of
+    them are cells still under way (results.csv's finished column)."""
+    running = sum(1 for d in set(dirs)
+                  if any(c["dir"] == d and c["finished"] != "true" for c in cells))
+    return "%s (%d seeds%s)" % (label, len(dirs), ", %d running" % running if running else "")
+
+
 def plot_suite(directory, metric):
     cells = read_csv(os.path.join(directory, "results.csv"))
     summary = read_csv(os.path.join(directory, "summary.csv"))
@@ -110,18 +118,19 @@ def plot_suite(directory, metric):
             for label in labels:
                 dirs = sorted({c["dir"] for c in cells if c["group"] == group
                                and c["label"] == label})
-                curves = [read_curve(os.path.join(directory, d), metric) for d in dirs]
-                curves = [c for c in curves if c]
+                curves = [(read_curve(os.path.join(directory, d), metric), d) for d in dirs]
+                curves = [(c, d) for c, d in curves if c]
                 if not curves:
                     continue
-                xs, means, stds = mean_and_std(curves)
-                line, = ax.plot(xs, means, label="%s (%d seeds)" % (label, len(curves)))
+                xs, means, stds = mean_and_std([c for c, _ in curves])
+                line, = ax.plot(xs, means, label=legend_label(label, [d for _, d in curves], cells))
                 ax.fill_between(xs, [m - s for m, s in zip(means, stds)],
                                 [m + s for m, s in zip(means, stds)],
                                 color=line.get_color(), alpha=0.2, linewidth=0)
             ax.set_xlabel("env steps")
             ax.set_ylabel(metric)
-            ax.set_title(group if group != "-" else os.path.basename(directory.rstrip("/")))
+            ax.set_title(group if group != "-"
+                         else os.path.basename(os.path.abspath(directory)))
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
             fig.tight_layout()

@@ -1,6 +1,8 @@
 """python/utopia_plot.py on a fixed suite directory: valid PNG and SVG files and an
 index.html holding the summary table and the plots."""
 
+import csv
+import io
 import json
 import os
 import sys
@@ -50,6 +52,16 @@ class PlotTest(unittest.TestCase):
         self.assertAlmostEqual(means[1], (0.4 + 0.3) / 2)
         self.assertAlmostEqual(means[3], (0.5 + 0.6) / 2)
         self.assertAlmostEqual(stds[3], abs(0.5 - 0.6) / 2 ** 0.5)
+
+    def test_legend_counts_the_seeds_still_running(self):
+        cells = list(csv.DictReader(io.StringIO(RESULTS))) + [
+            {"dir": "runs/A/map=3m/seed3", "finished": "false"}]
+        self.assertEqual(utopia_plot.legend_label("A", ["runs/A/map=3m/seed1",
+                                                        "runs/A/map=3m/seed2"], cells),
+                         "A (2 seeds)")
+        self.assertEqual(utopia_plot.legend_label("A", ["runs/A/map=3m/seed1",
+                                                        "runs/A/map=3m/seed3"], cells),
+                         "A (2 seeds, 1 running)")
 
     @unittest.skipUnless(HAVE_MATPLOTLIB, "matplotlib is not installed (python3-matplotlib)")
     def test_suite_plots_are_valid_png_and_svg_and_index_shows_them(self):
