@@ -85,8 +85,8 @@ def save(fig, stem):
 
 
 def legend_label(label, dirs, cells):
-    """"UTOPIA (3 seeds, 1 running)": the seeds whose curves are drawn, and how many of
-    them are cells still under way (results.csv's finished column)."""
+    """The legend text, as "UTOPIA (3 seeds, 1 running)": the seeds whose curves are drawn,
+    and how many of them are cells still under way (results.csv's finished column)."""
     running = sum(1 for d in set(dirs)
                   if any(c["dir"] == d and c["finished"] != "true" for c in cells))
     return "%s (%d seeds%s)" % (label, len(dirs), ", %d running" % running if running else "")
@@ -123,7 +123,8 @@ def plot_suite(directory, metric):
                 if not curves:
                     continue
                 xs, means, stds = mean_and_std([c for c, _ in curves])
-                line, = ax.plot(xs, means, label=legend_label(label, [d for _, d in curves], cells))
+                name = legend_label(label, [d for _, d in curves], cells)
+                line, = ax.plot(xs, means, label=name)
                 ax.fill_between(xs, [m - s for m, s in zip(means, stds)],
                                 [m + s for m, s in zip(means, stds)],
                                 color=line.get_color(), alpha=0.2, linewidth=0)
