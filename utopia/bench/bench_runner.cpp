@@ -220,8 +220,7 @@ std::vector<std::string> cell_command(const Cell& c, const fs::path& run_dir, bo
   std::vector<std::string> args = {utopia};
   if (resume) {
     const nlohmann::json& checkpoint = c.config.at("checkpoint");
-    std::vector<std::string> milestones;
-    for (const auto& m : checkpoint.at("keep_steps")) milestones.push_back(m.dump());
+    const auto milestones = checkpoint.at("keep_steps").get<std::vector<int64_t>>();
     args.insert(
         args.end(),
         {"resume", run_dir.string(), "--quiet", "--env-steps", std::to_string(c.env_steps),

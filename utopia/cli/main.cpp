@@ -201,6 +201,8 @@ struct ResumeChanges {
 std::vector<int64_t> milestones_of(const std::string& text) {
   std::vector<int64_t> out;
   if (text.empty()) return out;
+  if (text.back() == ',')  // getline would drop the empty last item
+    throw UserError(fmt::format("--checkpoint-keep-steps \"{}\" ends with a comma.", text));
   std::stringstream items(text);
   for (std::string item; std::getline(items, item, ',');) {
     const bool digits = !item.empty() && item.size() <= 15 &&
@@ -213,8 +215,6 @@ std::vector<int64_t> milestones_of(const std::string& text) {
           text, item));
     out.push_back(std::stoll(item));
   }
-  if (text.back() == ',')
-    throw UserError(fmt::format("--checkpoint-keep-steps \"{}\" ends with a comma.", text));
   return out;
 }
 
